@@ -10,6 +10,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <random>
 
 using namespace excaplan;
 using global::TransferOptions;
@@ -186,18 +187,26 @@ TEST_CASE("transfer: the constraint rows are those of eqs. (8) and (9)", "[trans
   TransferProblem p1(m, approach_task(m));
   CHECK(p1.num_variables() == 21);
   TransferOptions o;
-  // Velocity rows k = 1..6, four coordinates, two sides.
-  CHECK(p1.velocity_rows() == 48);
+  // Velocity rows k = 1..6 for the sides the flow rows do not imply: boom and bucket
+  // retracting (the pumps could drive them faster than their limits); swing, arm, and boom and
+  // bucket extending are bounded tighter by 0.9 f_max / area.
+  CHECK(p1.velocity_rows() == 6 * 2);
   CHECK(p1.force_rows() == 0);
   // Flow rows k = 1..6: 2² sign patterns of pump 1 (boom, bucket), 2³ of pump 2 (swing, boom, arm).
   CHECK(p1.flow_rows() == 6 * (4 + 8));
-  CHECK(p1.num_constraints() == 48 + 72);
+  CHECK(p1.num_constraints() == 12 + 72);
   TransferProblem p3(m, carry_task(m), o);
-  CHECK(p3.num_constraints() == 48 + 6 + o.theta_samples + 72);  // β₁…β₆ move (β₇ = β₈ at rest)
+  CHECK(p3.num_constraints() == 12 + 6 + o.theta_samples + 72);  // β₁…β₆ move (β₇ = β₈ at rest)
   o.force_limits = true;  // and four force rows per quadrature node
   TransferProblem p3f(m, carry_task(m), o);
   CHECK(p3f.force_rows() == 4 * o.quadrature_nodes);
-  CHECK(p3f.num_constraints() == 48 + 4 * o.quadrature_nodes + 6 + o.theta_samples + 72);
+  CHECK(p3f.num_constraints() == 12 + 4 * o.quadrature_nodes + 6 + o.theta_samples + 72);
+  // Without the flow rows nothing implies the velocity limits: all four coordinates, both sides.
+  TransferOptions no_flow;
+  no_flow.flow_limits = false;
+  TransferProblem p1n(m, approach_task(m), no_flow);
+  CHECK(p1n.velocity_rows() == 48);
+  CHECK(p1n.num_constraints() == 48);
   TransferTask grounded = carry_task(m);
   add_ground(grounded, global::GroundContact::start);
   TransferProblem p3g(m, grounded, o);
@@ -206,6 +215,35 @@ TEST_CASE("transfer: the constraint rows are those of eqs. (8) and (9)", "[trans
   o.flow_limits = false;
   CHECK(TransferProblem(m, carry_task(m), o).flow_rows() == 0);
   CHECK(o.theta_samples == 32);  // β₁…β₆ move (β₇ = β₈ at rest)
+}
+
+TEST_CASE("transfer: the velocity sides left out are implied by the flow rows", "[transfer]") {
+  // Random velocity points d (per unit duration) scaled onto the boundary of the flow rows,
+  // flow_fraction · f_max: none may exceed a velocity limit on a side the problem left out.
+  const Model& m = test::default_model();
+  const Limits& lim = m.limits();
+  const TransferOptions o;
+  TransferProblem p(m, approach_task(m), o);
+  // The kept sides are boom and bucket retracting; the others must be implied.
+  const auto kept = [](int i, bool upper) { return !upper && (i == 1 || i == 3); };
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  double worst = 0.0;  // largest d_i / v_limit on a left-out side
+  for (int trial = 0; trial < 20000; ++trial) {
+    Eigen::Vector4d d;
+    for (int i = 0; i < 4; ++i) d(i) = 2.0 * unit(rng) * std::max(lim.velocity_max(i), -lim.velocity_min(i));
+    if (trial % 4 == 0) d = d.cwiseProduct(Eigen::Vector4d::Unit(trial / 4 % 4));  // one cylinder alone
+    const double ratio = pump_flow_ratio(lim, d);
+    if (!(ratio > 0.0)) continue;
+    d *= o.flow_fraction / ratio;
+    for (int i = 0; i < 4; ++i) {
+      if (d(i) > 0.0 && !kept(i, true)) worst = std::max(worst, d(i) / lim.velocity_max(i));
+      if (d(i) < 0.0 && !kept(i, false)) worst = std::max(worst, d(i) / lim.velocity_min(i));
+    }
+  }
+  CHECK(worst <= 1.0 + 1e-12);
+  CHECK(worst > 0.5);  // the sampling reaches the limits it checks
+  CHECK(p.velocity_rows() == 6 * 2);
 }
 
 TEST_CASE("transfer: both back ends solve phase 1 and phase 3 within every limit", "[transfer][solve]") {

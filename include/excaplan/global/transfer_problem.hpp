@@ -17,7 +17,10 @@
 /// - Velocity limits on the derivative control points, linear in (β, T) (eq. (8) multiplied by
 ///   T > 0): v_min T ≤ n(β_{k+1} − β_k) ≤ v_max T, two rows per k = 1…6 and coordinate (k = 0
 ///   and 7 equal T q̇₀ and T q̇_T, checked once at set-up). The hull property again bounds
-///   q̇_L(t) for every t.
+///   q̇_L(t) for every t. A side whose limit the flow rows below already imply is left out
+///   (velocity_row_implied()): on the default machine the pumps cannot drive the swing, the
+///   arm, or boom and bucket outwards as fast as their velocity limits, so 12 of the 48 rows
+///   remain; that is a fifth fewer rows for Ipopt's linear solver, with the same feasible set.
 /// - Beyond eq. (8), optional (TransferOptions::force_limits, off by default): force_fraction · u^l ≤ u ≤ force_fraction · u^u
 ///   (SPEC §3) at the quadrature nodes, scaled by u_ref.
 /// - Phase 3 (eq. (9)): θ_lo ≤ θ(β_k) ≤ θ_hi for the control points that move, and, because θ
@@ -107,6 +110,11 @@ inline nlp::Options transfer_solver_defaults() {
   // Ipopt's monotone barrier update stalled at a worse local point on the phase-1 case of the
   // tests (J 0.854 against 0.831 with the adaptive rule and NLopt), in as many iterations.
   o.ipopt_string_options.emplace_back("mu_strategy", "adaptive");
+  // The probing oracle (Mehrotra's rule) needs one affine-scaling solve per iteration where the
+  // default quality function needs several; measured: 16–19 instead of 19–24 iterations on
+  // the SPEC §8 transfers, the same optima, ≈ 10 % less time.
+  o.ipopt_string_options.emplace_back("mu_oracle", "probing");
+  o.ipopt_string_options.emplace_back("fixed_mu_oracle", "probing");
   // With the flow and clearance rows (≈ 200 rows) MUMPS dominates a transfer's time; skipping
   // the default iterative-refinement step saved ≈ 10 % (as for the dig), same iterates.
   o.ipopt_integer_options.emplace_back("min_refinement_steps", 0);
@@ -265,7 +273,7 @@ class TransferProblem final : public nlp::Problem {
     x_upper(kT) = t_hi_;
     // Velocity rows: upper rows n Δβ − v_max T ≤ 0, lower rows n Δβ − v_min T ≥ 0.
     for (int r = 0; r < velocity_rows_; ++r) {
-      const bool upper = (r % 2) == 0;
+      const bool upper = velocity_sides_[std::size_t(r) % velocity_sides_.size()].upper;
       g_lower(r) = upper ? -nlp::infinity : 0.0;
       g_upper(r) = upper ? 0.0 : nlp::infinity;
     }
@@ -318,10 +326,9 @@ class TransferProblem final : public nlp::Problem {
     const double T = x(kT);
     int r = 0;
     for (int k = 1; k <= kDegree - 2; ++k) {
-      for (int i = 0; i < 4; ++i) {
-        const double d = kDegree * (beta(i, k + 1) - beta(i, k));
-        g(r++) = d - v_max_(i) * T;
-        g(r++) = d - v_min_(i) * T;
+      for (const VelocitySide& side : velocity_sides_) {
+        const int i = side.coordinate;
+        g(r++) = kDegree * (beta(i, k + 1) - beta(i, k)) - (side.upper ? v_max_(i) : v_min_(i)) * T;
       }
     }
     if (force_rows_ > 0) {
@@ -359,17 +366,15 @@ class TransferProblem final : public nlp::Problem {
     int e = 0;
     // Velocity rows, in the order of build_rows().
     for (int k = 1; k <= kDegree - 2; ++k) {
-      for (int i = 0; i < 4; ++i) {
-        for (int side = 0; side < 2; ++side) {
-          const double v = side == 0 ? v_max_(i) : v_min_(i);
-          // d/dT of n(β_{k+1} − β_k) − v T, with dβ₁/dT = q̇₀/n and dβ₇/dT = −q̇_T/n.
-          double dT = -v;
-          if (k == 1) dT -= task_.qdot_start(i);
-          if (k + 1 == kDegree - 1) dT -= task_.qdot_end(i);
-          if (k + 1 <= kDegree - 2) values(e++) = kDegree;   // β_{k+1} free
-          if (k >= 2) values(e++) = -kDegree;                // β_k free
-          values(e++) = dT;
-        }
+      for (const VelocitySide& side : velocity_sides_) {
+        const int i = side.coordinate;
+        // d/dT of n(β_{k+1} − β_k) − v T, with dβ₁/dT = q̇₀/n and dβ₇/dT = −q̇_T/n.
+        double dT = -(side.upper ? v_max_(i) : v_min_(i));
+        if (k == 1) dT -= task_.qdot_start(i);
+        if (k + 1 == kDegree - 1) dT -= task_.qdot_end(i);
+        if (k + 1 <= kDegree - 2) values(e++) = kDegree;   // β_{k+1} free
+        if (k >= 2) values(e++) = -kDegree;                // β_k free
+        values(e++) = dT;
       }
     }
     if (force_rows_ > 0) {
@@ -436,10 +441,13 @@ class TransferProblem final : public nlp::Problem {
   ///        is false (then limited-memory BFGS); NLopt never asks for it.
   bool has_hessian() const override { return options_.hessian; }
 
-  /// @brief ∇²(σ f + λᵀ g): the objective and force-row part by forward differences of their
-  ///        exact gradient (21 evaluations, ≈ 0.6 ms; symmetrised), the bucket-angle rows analytically
-  ///        (θ = Σ θ_i(L_i) with L_i linear in x, so ∇²θ = Σ θ_i''(L_i) a_i a_iᵀ); the velocity
-  ///        rows are linear. Newton steps cut Ipopt's iterations from ≈ 50 (L-BFGS) to ≈ 15.
+  /// @brief ∇²(σ f + λᵀ g). Objective and force rows: node by node in z = (q, q̇, q̈)
+  ///        (force_hessian_blocks(), then mapped onto β₂…β₆, which z is linear in at fixed T),
+  ///        and the T row and column by a forward difference of the exact gradient. The
+  ///        bucket-angle rows analytically (θ = Σ θ_i(L_i) with L_i linear in x, so
+  ///        ∇²θ = Σ θ_i''(L_i) a_i a_iᵀ), the clearance rows through ∇²_q of the ground
+  ///        distance; velocity and flow rows are linear. Newton steps cut Ipopt's iterations
+  ///        from ≈ 50 (L-BFGS) to ≈ 15.
   bool hessian(const Eigen::Ref<const nlp::VectorXd>& x, double objective_factor,
                const Eigen::Ref<const nlp::VectorXd>& lambda, Eigen::Ref<nlp::MatrixXd> hess) override {
     hess.setZero();
@@ -447,17 +455,16 @@ class TransferProblem final : public nlp::Problem {
     bool force_active = false;
     for (int r = 0; r < force_rows_; ++r) force_active = force_active || lambda(velocity_rows_ + r) != 0.0;
     if (objective_factor != 0.0 || force_active) {
+      if (!force_hessian_blocks(x, objective_factor, lambda_force, hess)) return false;
+      // T column: ∂/∂T of the gradient; z depends on T non-linearly (1/T, 1/T², β₁ and β₇).
       nlp::VectorXd xp = x, g0(kVariables), g1(kVariables);
       if (!lagrangian_gradient(x, objective_factor, lambda_force, g0)) return false;
-      for (int j = 0; j < kVariables; ++j) {
-        const double h = 1.5e-8 * std::max(1.0, std::abs(x(j)));
-        xp(j) = x(j) + h;
-        if (!lagrangian_gradient(xp, objective_factor, lambda_force, g1)) return false;
-        xp(j) = x(j);
-        hess.col(j) = (g1 - g0) / ((x(j) + h) - x(j));
-      }
-      const nlp::MatrixXd sym = 0.5 * (hess + hess.transpose());
-      hess = sym;
+      const double h = 1.5e-8 * std::max(1.0, std::abs(x(kT)));
+      xp(kT) = x(kT) + h;
+      if (!lagrangian_gradient(xp, objective_factor, lambda_force, g1)) return false;
+      const nlp::VectorXd column = (g1 - g0) / (xp(kT) - x(kT));
+      hess.col(kT) = column;
+      hess.row(kT) = column.transpose();
     }
     const ControlPoints beta = control_points(x);
     int r = velocity_rows_ + force_rows_;
@@ -607,8 +614,9 @@ class TransferProblem final : public nlp::Problem {
   const Eigen::Vector4d& force_weights() const noexcept { return weight_; }
   /// @brief u_ref,i = max(|u^l_i|, |u^u_i|).
   const Eigen::Vector4d& force_reference() const noexcept { return u_ref_; }
-  /// @brief Number of velocity rows (the first rows of g); the force rows (node by node,
-  ///        four each) and then the bucket-angle rows follow.
+  /// @brief Number of velocity rows (the first rows of g: for k = 1…6, the coordinate sides
+  ///        not implied by the flow rows); the force rows (node by node, four each) and then
+  ///        the bucket-angle rows follow.
   int velocity_rows() const noexcept { return velocity_rows_; }
   int force_rows() const noexcept { return force_rows_; }
   int theta_rows() const noexcept { return int(theta_rows_.size()); }
@@ -620,6 +628,25 @@ class TransferProblem final : public nlp::Problem {
   struct ThetaRow {
     TransferCurve::Basis basis;  ///< q_L at the row = β · basis
   };
+  struct VelocitySide {
+    int coordinate = 0;
+    bool upper = true;  ///< n Δβ ≤ v_max T; false: n Δβ ≥ v_min T
+  };
+
+  // True when the flow rows bound coordinate i on that side at least as tightly as its
+  // velocity limit: a pump serving i with area a on that side allows at most
+  // flow_fraction f_max / a (every other term of its flow row is non-negative on the
+  // pattern that matches the signs).
+  bool velocity_row_implied(int i, bool upper) const {
+    if (!options_.flow_limits) return false;
+    const Limits& lim = model_.limits();
+    const double limit = upper ? v_max_(i) : -v_min_(i);
+    for (int pump = 0; pump < 2; ++pump) {
+      const double area = upper ? lim.pump_area_extend(pump, i) : lim.pump_area_retract(pump, i);
+      if (area > 0.0 && options_.flow_fraction * flow_max_(pump) / area <= limit) return true;
+    }
+    return false;
+  }
   struct ClearanceRow {
     TransferCurve::Basis basis;  ///< q_L at the row = β · basis
     double margin = 0.0;         ///< the clearance asked for there, m
@@ -651,6 +678,67 @@ class TransferProblem final : public nlp::Problem {
     }
     cache_.x = x;
     return cache_;
+  }
+
+  // The β₂…β₆ block of ∇²(σ f + Σ λ_r g_r) over the force rows, at fixed T. Per node,
+  // φ = σ T w ½ uᵀ W u + λᵀ u/u_ref has ∇²_z φ = J_zᵀ (σ T w W) J_z + S with S = Σ_i g_i ∇²_z u_i,
+  // g = ∂φ/∂u. u = M_L(q) q̈ + h_L(q, q̇) is linear in q̈ and quadratic in q̇, so S needs only
+  // forward differences of J_zᵀ g in the 4 directions of q (the full Jacobian) and 4 of q̇ (the
+  // affine ∂u/∂q̇, exact with a unit step); its q̈ rows and columns follow by symmetry. That is
+  // 4 inverse-dynamics Jacobians per node instead of one per variable (21) for differencing
+  // the whole gradient.
+  bool force_hessian_blocks(const Eigen::Ref<const nlp::VectorXd>& x, double sigma, const double* lambda_force,
+                            Eigen::Ref<nlp::MatrixXd> hess) {
+    using Matrix12 = Eigen::Matrix<double, 12, 12>;
+    using Matrix4x12 = Eigen::Matrix<double, 4, 12>;
+    const NodeCache& c = nodes(x);
+    const ControlPoints beta = control_points(x);
+    const double T = x(kT);
+    const CylinderDynamics& dyn = model_.cylinder_dynamics();
+    const auto jz = [](const CylinderDynamics::InverseDynamicsJacobian& J) {
+      Matrix4x12 out;
+      out << J.du_dx, J.du_dv;
+      return out;
+    };
+    Eigen::Matrix<double, 12, kVariables - 1> A = Eigen::Matrix<double, 12, kVariables - 1>::Zero();
+    CylinderDynamics::InverseDynamicsJacobian Jp;
+    Eigen::Matrix4d M_unused;
+    for (int j = 0; j < options_.quadrature_nodes; ++j) {
+      const std::size_t jj = std::size_t(j);
+      const CylinderDynamics::InverseDynamicsJacobian& J = c.jac[jj];
+      const Eigen::Vector4d q = beta * b0_.col(j);
+      Eigen::Vector4d g = (sigma * T * node_weights_(j)) * weight_.cwiseProduct(J.u);
+      if (lambda_force) g += Eigen::Map<const Eigen::Vector4d>(lambda_force + 4 * j).cwiseQuotient(u_ref_);
+      const Matrix4x12 Jz = jz(J);
+      Matrix12 H = Jz.transpose() * ((sigma * T * node_weights_(j)) * weight_).asDiagonal() * Jz;
+      const Eigen::Matrix<double, 12, 1> base = Jz.transpose() * g;
+      Matrix12 S = Matrix12::Zero();
+      for (int a = 0; a < 4; ++a) {
+        Eigen::Vector4d qp = q;
+        const double h = 1.5e-8 * std::max(1.0, std::abs(q(a)));
+        qp(a) += h;
+        dyn.inverse_dynamics_jacobian(qp, c.qd[jj], c.qdd[jj], task_.payload_mass, Jp);
+        S.col(a) = (jz(Jp).transpose() * g - base) / (qp(a) - q(a));
+      }
+      const Eigen::Matrix4d V = J.du_dx.rightCols<4>();
+      for (int a = 0; a < 4; ++a) {
+        Eigen::Vector4d qdp = c.qd[jj];
+        qdp(a) += 1.0;
+        S.block<4, 1>(4, 4 + a) = (dyn.velocity_jacobian(q, qdp, task_.payload_mass, M_unused) - V).transpose() * g;
+      }
+      S.block<4, 4>(0, 0) = 0.5 * (S.block<4, 4>(0, 0) + S.block<4, 4>(0, 0).transpose()).eval();
+      S.block<4, 4>(4, 4) = 0.5 * (S.block<4, 4>(4, 4) + S.block<4, 4>(4, 4).transpose()).eval();
+      S.block<4, 4>(0, 4) = S.block<4, 4>(4, 0).transpose();
+      S.block<4, 4>(0, 8) = S.block<4, 4>(8, 0).transpose();
+      H += S;
+      for (int k = 0; k < kFree; ++k) {
+        A.block<4, 4>(0, 4 * k).diagonal().setConstant(b0_(k + 2, j));
+        A.block<4, 4>(4, 4 * k).diagonal().setConstant(b1_(k + 2, j) / T);
+        A.block<4, 4>(8, 4 * k).diagonal().setConstant(b2_(k + 2, j) / (T * T));
+      }
+      hess.topLeftCorner<kVariables - 1, kVariables - 1>().noalias() += A.transpose() * H * A;
+    }
+    return hess.allFinite();
   }
 
   // ∇(σ f + Σ λ_r g_r) over the force rows (λ_force: their multipliers, node by node, or null):
@@ -767,13 +855,16 @@ class TransferProblem final : public nlp::Problem {
 
   void build_rows() {
     int r = 0;
+    for (int i = 0; i < 4; ++i)
+      for (bool upper : {true, false})
+        if (!velocity_row_implied(i, upper)) velocity_sides_.push_back({i, upper});
     for (int k = 1; k <= kDegree - 2; ++k) {
-      for (int i = 0; i < 4; ++i) {
-        for (int side = 0; side < 2; ++side, ++r) {
-          if (k + 1 <= kDegree - 2) add_entry(r, 4 * (k + 1 - 2) + i);
-          if (k >= 2) add_entry(r, 4 * (k - 2) + i);
-          add_entry(r, kT);
-        }
+      for (const VelocitySide& side : velocity_sides_) {
+        const int i = side.coordinate;
+        if (k + 1 <= kDegree - 2) add_entry(r, 4 * (k + 1 - 2) + i);
+        if (k >= 2) add_entry(r, 4 * (k - 2) + i);
+        add_entry(r, kT);
+        ++r;
       }
     }
     velocity_rows_ = r;
@@ -858,6 +949,7 @@ class TransferProblem final : public nlp::Problem {
   Eigen::Vector2d flow_max_ = Eigen::Vector2d::Ones();
   std::vector<PumpFlowPiece> flow_pieces_;
   NodeCache cache_;
+  std::vector<VelocitySide> velocity_sides_;
   std::vector<ThetaRow> theta_rows_;
   std::vector<ClearanceRow> clearance_rows_;
   std::vector<int> jac_rows_, jac_cols_;

@@ -122,8 +122,8 @@ class CylinderDynamics {
   const Linkage& linkage() const { return linkage_; }
   const JointDynamics& joint() const { return joint_; }
 
- private:
-  /// dh_L/dqdot_L (= du/dqdot_L for any v), and M_L on the side.
+  /// dh_L/dqdot_L (= du/dqdot_L of the inverse dynamics for any v), and M_L on the side. Affine
+  /// in qdot_L (h_L is quadratic in it), which second-order users exploit.
   Eigen::Matrix4d velocity_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, double payload_mass,
                                     Eigen::Matrix4d& M_L) const noexcept {
     const LinkageState<double> s = linkage_.evaluate_lengths(q_L);
@@ -144,6 +144,7 @@ class CylinderDynamics {
     return jl.asDiagonal() * dtau;
   }
 
+ private:
   Linkage linkage_;
   JointDynamics joint_;
 };
