@@ -115,8 +115,8 @@ inline nlp::Options transfer_solver_defaults() {
   // the SPEC §8 transfers, the same optima, ≈ 10 % less time.
   o.ipopt_string_options.emplace_back("mu_oracle", "probing");
   o.ipopt_string_options.emplace_back("fixed_mu_oracle", "probing");
-  // With the flow and clearance rows (≈ 200 rows) MUMPS dominates a transfer's time; skipping
-  // the default iterative-refinement step saved ≈ 10 % (as for the dig), same iterates.
+  // With the flow and clearance rows (≈ 120–160 rows) MUMPS dominates a transfer's time;
+  // skipping the default iterative-refinement step saved ≈ 10 % (as for the dig), same iterates.
   o.ipopt_integer_options.emplace_back("min_refinement_steps", 0);
   return o;
 }
