@@ -174,6 +174,7 @@ int main(int argc, char** argv) {
                              {"max", stats.solve_ms_max()}};
   summary["mpc_calls"] = stats.mpc_calls;
   summary["mpc_not_solved"] = stats.mpc_not_solved;
+  summary["mpc_unusable"] = stats.mpc_unusable;
   summary["max_violation"] = {{"force", stats.max_violation.force},
                               {"power", stats.max_violation.power},
                               {"stroke", stats.max_violation.stroke},

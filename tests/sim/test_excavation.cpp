@@ -113,6 +113,7 @@ TEST_CASE("excavation: one pass of each shipped scenario meets the issue's thres
   const ClosedLoopStats& st = run.stats;
   CHECK(st.plant_failures == 0);
   CHECK(st.mpc_calls > 0);
+  CHECK(st.mpc_unusable == 0);
   check_violations(st.max_violation);
   CHECK(st.tip_rms_error() <= 0.05);
   CHECK(st.observer_rel_rms_error() <= 0.2);
@@ -219,6 +220,7 @@ TEST_CASE("excavation: a buried rock and sensor noise during the dig break no li
   }
   CHECK(stats.mpc_calls == periods);
   CHECK(unusable == 0);
+  CHECK(stats.mpc_unusable == unusable);  // the loop's own count agrees
   CHECK(stats.plant_failures == 0);
   check_violations(worst);
   check_violations(stats.max_violation);

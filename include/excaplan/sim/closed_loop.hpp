@@ -71,6 +71,9 @@ struct ClosedLoopStats {
   std::vector<double> mpc_solve_ms;  ///< every local-plan solve
   local::FamilyViolation max_violation;  ///< of the local plans (normalized, exact formulas)
   int mpc_calls = 0, mpc_not_solved = 0;
+  /// Local plans the loop could not use (invalid input or a numerical failure): the controller
+  /// then kept tracking the previous plan.
+  int mpc_unusable = 0;
   long plant_steps = 0, saturated_steps = 0;
   double tip_square_error_sum = 0.0;
   long tip_samples = 0;
@@ -168,6 +171,7 @@ class ClosedLoop {
         stats.mpc_solve_ms.push_back(solve_ms);
         ++stats.mpc_calls;
         if (p.status != solver::Status::solved) ++stats.mpc_not_solved;
+        if (!p.usable()) ++stats.mpc_unusable;
         if (p.usable()) {
           stats.max_violation.merge(p.violation);
           for (int k = 0; k <= p.horizon(); ++k) knots_.col(k) = p.states[std::size_t(k)];
