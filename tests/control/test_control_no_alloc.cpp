@@ -1,6 +1,6 @@
 // FeedbackLinearizingPid::compute and the plan interpolator allocate nothing. The allocation
 // counter replaces the global allocation functions of this test executable (one TU only).
-#include "sim/allocation_counter.hpp"
+#include "support/allocation_counter.hpp"
 #include "support/model_fixtures.hpp"
 
 #include <excaplan/control/feedback_linearizing_pid.hpp>
@@ -43,7 +43,7 @@ TEST_CASE("the controller and the interpolator do not allocate", "[controller][i
       bad(0) = std::numeric_limits<double>::quiet_NaN();
       acc += pid.compute(bad, Eigen::Vector4d::Zero(), ref, Eigen::Vector4d::Zero(), 1e-3).u;
     }
-    allocations = scope.count();
+    allocations = scope.allocations();
   }
   CHECK(ok == 1000);
   CHECK(acc.allFinite());

@@ -1,6 +1,6 @@
 // MomentumObserver::update and the cylinder-space estimate allocate nothing. The allocation
 // counter replaces the global allocation functions of this test executable (one TU only).
-#include "sim/allocation_counter.hpp"
+#include "support/allocation_counter.hpp"
 #include "support/model_fixtures.hpp"
 
 #include <excaplan/estimation/momentum_observer.hpp>
@@ -34,7 +34,7 @@ TEST_CASE("MomentumObserver::update does not allocate", "[observer][malloc]") {
       acc += observer.estimate() + observer.estimate_cylinder_at_angles(q);
       acc += observer.estimate_cylinder(Eigen::Vector4d(0.1, 3.0, 3.5, 2.2));
     }
-    allocations = scope.count();
+    allocations = scope.allocations();
   }
   CHECK(ok == 1000);
   CHECK(acc.allFinite());

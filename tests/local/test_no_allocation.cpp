@@ -1,29 +1,26 @@
 // LocalPlanner::plan() allocates nothing on the heap after construction: cold, warm, shifted,
 // budget-limited, infeasible and invalid calls alike.
 //
-// This TU replaces the global allocation functions with counting ones (they count for the whole
-// test executable while g_counting is set, which only this file does) and builds with
+// This TU holds the executable's counting global allocator (support/allocation_counter.hpp; it
+// counts for the whole executable, while a scope is alive) and builds with
 // EIGEN_RUNTIME_NO_MALLOC, with eigen_assert redirected to a counter so that Eigen's own check
 // also works in Release. Other TUs of the executable instantiate the same inline Eigen code
 // without the check and the linker may keep either copy, so the Eigen counter is reported, not
-// required; the operator-new counter is the real test.
+// required; the allocator's operator new/delete count is the real test.
 #define EIGEN_RUNTIME_NO_MALLOC
 
 #include <atomic>
-#include <cstddef>
-#include <cstdlib>
-#include <new>
 
 namespace {
 std::atomic<long> g_eigen_assert_failures{0};
-std::atomic<long> g_heap_calls{0};
-std::atomic<bool> g_counting{false};
 }  // namespace
 
 #define eigen_assert(x)                                                \
   do {                                                                 \
     if (!static_cast<bool>(x)) ::g_eigen_assert_failures.fetch_add(1); \
   } while (false)
+
+#include "support/allocation_counter.hpp"
 
 #include "local/local_fixtures.hpp"
 
@@ -32,91 +29,32 @@ std::atomic<bool> g_counting{false};
 #include <limits>
 
 namespace {
-void* counted_malloc(std::size_t n) {
-  if (g_counting.load()) g_heap_calls.fetch_add(1);
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void* counted_aligned(std::size_t n, std::align_val_t a) {
-  if (g_counting.load()) g_heap_calls.fetch_add(1);
-  const auto al = static_cast<std::size_t>(a);
-  const std::size_t size = ((n == 0 ? 1 : n) + al - 1) / al * al;
-  if (void* p = std::aligned_alloc(al, size)) return p;
-  throw std::bad_alloc();
-}
-void counted_free(void* p) noexcept {
-  if (p != nullptr && g_counting.load()) g_heap_calls.fetch_add(1);
-  std::free(p);
-}
-
-/// Counts heap calls (and Eigen's malloc assertions) inside a scope.
+/// Counts heap calls, allocations and releases alike (and Eigen's malloc assertions) inside a scope.
 class Counting {
  public:
-  Counting() {
-    heap0_ = g_heap_calls.load();
-    eigen0_ = g_eigen_assert_failures.load();
-    Eigen::internal::set_is_malloc_allowed(false);
-    g_counting.store(true);
-  }
+  Counting() : eigen0_(g_eigen_assert_failures.load()) { Eigen::internal::set_is_malloc_allowed(false); }
   ~Counting() { stop(); }
   void stop() {
-    g_counting.store(false);
+    heap_.stop();
     Eigen::internal::set_is_malloc_allowed(true);
   }
-  long heap() const { return g_heap_calls.load() - heap0_; }
+  /// operator new/delete calls.
+  long heap() const {
+    const excaplan::test::HeapCounts c = heap_.counts();
+    return c.allocations - c.malloc_calls + c.deallocations - c.free_calls;
+  }
+  /// Direct malloc/free calls (Eigen's dynamic objects); always 0 unless test::counts_malloc().
+  long malloc_heap() const {
+    const excaplan::test::HeapCounts c = heap_.counts();
+    return c.malloc_calls + c.free_calls;
+  }
   long eigen() const { return g_eigen_assert_failures.load() - eigen0_; }
 
  private:
-  long heap0_ = 0, eigen0_ = 0;
+  long eigen0_;
+  excaplan::test::AllocationScope heap_;
 };
 }  // namespace
-
-void* operator new(std::size_t n) { return counted_malloc(n); }
-void* operator new[](std::size_t n) { return counted_malloc(n); }
-void* operator new(std::size_t n, std::align_val_t a) { return counted_aligned(n, a); }
-void* operator new[](std::size_t n, std::align_val_t a) { return counted_aligned(n, a); }
-// The nothrow forms too: Catch allocates with them, and under ASan a nothrow new left to the
-// runtime paired with the delete above (std::free) is an alloc-dealloc mismatch.
-void* operator new(std::size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return counted_malloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return counted_malloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new(std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_aligned(n, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_aligned(n, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void operator delete(void* p, const std::nothrow_t&) noexcept { counted_free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { counted_free(p); }
-void operator delete(void* p, std::align_val_t, const std::nothrow_t&) noexcept { counted_free(p); }
-void operator delete[](void* p, std::align_val_t, const std::nothrow_t&) noexcept { counted_free(p); }
-void operator delete(void* p) noexcept { counted_free(p); }
-void operator delete[](void* p) noexcept { counted_free(p); }
-void operator delete(void* p, std::size_t) noexcept { counted_free(p); }
-void operator delete[](void* p, std::size_t) noexcept { counted_free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { counted_free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { counted_free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { counted_free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { counted_free(p); }
 
 TEST_CASE("LocalPlanner::plan() does not allocate", "[local][no_allocation]") {
   using excaplan::local::LocalPlanner;
@@ -157,9 +95,13 @@ TEST_CASE("LocalPlanner::plan() does not allocate", "[local][no_allocation]") {
   planner.reset();
   (void)planner.plan(0.5, x, load);
   count.stop();
-  INFO("plans: " << plans + 17 << ", heap calls: " << count.heap() << ", Eigen malloc assertions: " << count.eigen());
+  INFO("plans: " << plans + 17 << ", heap calls: " << count.heap() << ", malloc/free calls: " << count.malloc_heap()
+                  << ", Eigen malloc assertions: " << count.eigen());
   CHECK(count.heap() == 0);
   if (count.eigen() != 0) WARN("Eigen reported " << count.eigen() << " allocations (see the file comment)");
+  // Reported, not yet required: Eigen mallocs inside Linkage::evaluate_lengths<AutoDiffScalar>
+  // (the constraint Jacobians of FlMpcProblem). Make it a CHECK once that path is fixed.
+  if (count.malloc_heap() != 0) WARN("plan() made " << count.malloc_heap() << " direct malloc/free calls");
 }
 
 TEST_CASE("FeasibilityFilter::project() does not allocate, active sets of every size", "[local][no_allocation]") {
@@ -185,6 +127,7 @@ TEST_CASE("FeasibilityFilter::project() does not allocate, active sets of every 
   count.stop();
   INFO("most active-set changes " << max_passes << ", infeasible " << infeasible);
   CHECK(count.heap() == 0);
+  CHECK(count.malloc_heap() == 0);
   CHECK(max_passes >= 3);
   CHECK(infeasible > 0);
 }

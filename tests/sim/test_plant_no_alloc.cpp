@@ -1,7 +1,7 @@
 // Plant::step allocates nothing: friction, soil (in contact), end stops, the terrain cut and its
 // commit, payload bookkeeping and sensor noise included. The allocation counter replaces the
 // global allocation functions of this test executable (one TU only).
-#include "sim/allocation_counter.hpp"
+#include "support/allocation_counter.hpp"
 #include "sim/loop_fixture.hpp"
 #include "support/model_fixtures.hpp"
 
@@ -24,7 +24,7 @@ TEST_CASE("the allocation counter sees heap allocations", "[plant][malloc]") {
   {
     test::AllocationScope scope;
     g_sink = new std::vector<double>(10, 1.0);
-    by_new = scope.count();
+    by_new = scope.allocations();
   }
   delete g_sink;
   {
@@ -32,7 +32,7 @@ TEST_CASE("the allocation counter sees heap allocations", "[plant][malloc]") {
     Eigen::VectorXd v(50);
     v.setConstant(1.0);
     sum = v.sum();
-    by_eigen = scope.count();
+    by_eigen = scope.allocations();
   }
   CHECK(by_new >= 1);
   if (test::counts_malloc()) CHECK(by_eigen >= 1);  // Eigen allocates through std::malloc
@@ -68,7 +68,7 @@ TEST_CASE("Plant::step does not allocate, digging included", "[plant][malloc]") 
       dug = dug || plant.digging();
       committed = committed || (was_digging && !plant.digging());
     }
-    allocations = scope.count();
+    allocations = scope.allocations();
   }
   CHECK(dug);
   CHECK(committed);

@@ -7,20 +7,18 @@
 #define EIGEN_RUNTIME_NO_MALLOC
 
 #include <atomic>
-#include <cstddef>
-#include <cstdlib>
-#include <new>
 
 namespace {
 std::atomic<long> g_eigen_assert_failures{0};
-std::atomic<long> g_heap_calls{0};
-std::atomic<bool> g_counting{false};
 }  // namespace
 
 #define eigen_assert(x)                                            \
   do {                                                             \
     if (!static_cast<bool>(x)) ::g_eigen_assert_failures.fetch_add(1); \
   } while (false)
+
+// The counting global allocator of this test executable (this TU only).
+#include "support/allocation_counter.hpp"
 
 #include "excaplan/solver/al_ddp.hpp"
 
@@ -29,71 +27,6 @@ std::atomic<bool> g_counting{false};
 #include <catch2/catch.hpp>
 
 #include <cmath>
-
-// ---- counting replacements of the global allocation functions ----------------------------------
-namespace {
-void* counted_malloc(std::size_t n) {
-  if (g_counting.load()) g_heap_calls.fetch_add(1);
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void* counted_aligned(std::size_t n, std::align_val_t a) {
-  if (g_counting.load()) g_heap_calls.fetch_add(1);
-  const auto al = static_cast<std::size_t>(a);
-  const std::size_t size = ((n == 0 ? 1 : n) + al - 1) / al * al;
-  if (void* p = std::aligned_alloc(al, size)) return p;
-  throw std::bad_alloc();
-}
-void counted_free(void* p) noexcept {
-  if (p != nullptr && g_counting.load()) g_heap_calls.fetch_add(1);
-  std::free(p);
-}
-}  // namespace
-
-void* operator new(std::size_t n) { return counted_malloc(n); }
-void* operator new[](std::size_t n) { return counted_malloc(n); }
-void* operator new(std::size_t n, std::align_val_t a) { return counted_aligned(n, a); }
-void* operator new[](std::size_t n, std::align_val_t a) { return counted_aligned(n, a); }
-void* operator new(std::size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return counted_malloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return counted_malloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new(std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_aligned(n, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_aligned(n, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void operator delete(void* p, const std::nothrow_t&) noexcept { counted_free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { counted_free(p); }
-void operator delete(void* p, std::align_val_t, const std::nothrow_t&) noexcept { counted_free(p); }
-void operator delete[](void* p, std::align_val_t, const std::nothrow_t&) noexcept { counted_free(p); }
-void operator delete(void* p) noexcept { counted_free(p); }
-void operator delete[](void* p) noexcept { counted_free(p); }
-void operator delete(void* p, std::size_t) noexcept { counted_free(p); }
-void operator delete[](void* p, std::size_t) noexcept { counted_free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { counted_free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { counted_free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { counted_free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { counted_free(p); }
 
 namespace {
 
@@ -170,21 +103,21 @@ struct Unicycle : DdpTypes<3, 2, 5, 4> {
   int terminal_family(int) const noexcept { return 2; }
 };
 
+int* volatile g_probe = nullptr;
 long g_callbacks = 0;
 void on_iteration(const excaplan::solver::IterationRecord&, void*) noexcept { ++g_callbacks; }
 
-/// Runs f with heap allocation forbidden (Eigen) and counted (global operator new/delete);
+/// Runs f with heap allocation forbidden (Eigen) and counted (allocations and releases alike);
 /// returns the number of violations.
 template <class F>
 long heap_events(F&& f) {
-  g_heap_calls = 0;
-  g_eigen_assert_failures = 0;
+  const long eigen0 = g_eigen_assert_failures.load();
   Eigen::internal::set_is_malloc_allowed(false);
-  g_counting = true;
+  excaplan::test::AllocationScope scope;
   f();
-  g_counting = false;
+  scope.stop();
   Eigen::internal::set_is_malloc_allowed(true);
-  return g_heap_calls.load() + g_eigen_assert_failures.load();
+  return scope.allocations() + scope.deallocations() + (g_eigen_assert_failures.load() - eigen0);
 }
 
 }  // namespace
@@ -194,7 +127,8 @@ TEST_CASE("The allocation checks of this test are live", "[solver][no_malloc]") 
   // counter must; Eigen's check only fires when the linker kept this TU's copy of Eigen's inline
   // aligned_malloc (optimised builds inline it; unoptimised ones may merge it with another TU's
   // copy compiled without EIGEN_RUNTIME_NO_MALLOC), so it is reported, not required.
-  CHECK(heap_events([] { delete new int(3); }) > 0);
+  // Through a volatile pointer: GCC may drop a new/delete pair it can see whole.
+  CHECK(heap_events([] { delete (g_probe = new int(3)); }) > 0);
   const long eigen_events = heap_events([] {
     Eigen::VectorXd v(64);
     v.setZero();

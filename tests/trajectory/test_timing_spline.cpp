@@ -1,82 +1,15 @@
 // Phase-2 timing: the C² cubic spline (interpolation, continuity, end conditions, derivatives),
 // the timing rule and velocity limits, GlobalTrajectory stitching, and allocation-free sampling
-// (counting operator new in this executable).
+// (this TU holds the executable's counting global allocator).
+#include "support/allocation_counter.hpp"
+
 #include "excaplan/trajectory/global_trajectory.hpp"
 #include "excaplan/trajectory/waypoint_timing.hpp"
 
 #include <catch2/catch.hpp>
 
-#include <atomic>
 #include <cmath>
-#include <cstdlib>
-#include <new>
 #include <vector>
-
-namespace {
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-// Counts every heap allocation of this test binary (the counter is read around the code
-// under test only). Every form of new and delete is replaced, so that no allocation made by
-// one allocator is released by another (AddressSanitizer checks the pairing).
-namespace {
-void* counted(std::size_t n) {
-  ++g_allocations;
-  if (void* p = std::malloc(n == 0 ? 1 : n)) return p;
-  throw std::bad_alloc();
-}
-void* counted_aligned(std::size_t n, std::align_val_t a) {
-  ++g_allocations;
-  const std::size_t al = static_cast<std::size_t>(a);
-  if (void* p = std::aligned_alloc(al, (n + al - 1) / al * al)) return p;
-  throw std::bad_alloc();
-}
-}  // namespace
-
-void* operator new(std::size_t n) { return counted(n); }
-void* operator new[](std::size_t n) { return counted(n); }
-void* operator new(std::size_t n, std::align_val_t a) { return counted_aligned(n, a); }
-void* operator new[](std::size_t n, std::align_val_t a) { return counted_aligned(n, a); }
-void* operator new(std::size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return counted(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return counted(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new(std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_aligned(n, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void* operator new[](std::size_t n, std::align_val_t a, const std::nothrow_t&) noexcept {
-  try {
-    return counted_aligned(n, a);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t, const std::nothrow_t&) noexcept { std::free(p); }
 
 using namespace excaplan;
 
@@ -259,16 +192,19 @@ TEST_CASE("trajectory: stitching checks the joins and samples without allocating
   Eigen::Matrix<double, 8, 1> acc = Eigen::Matrix<double, 8, 1>::Zero();
   Eigen::Vector4d qdd = Eigen::Vector4d::Zero();
   int phases = 0;
-  const long before = g_allocations.load();
-  for (int j = -10; j <= 3000; ++j) {
-    const double t = traj.duration() * j / 2900.0;
-    const TrajectorySample x = traj.sample(t);
-    acc += x.state() + traj.state(t);
-    qdd += traj.acceleration(t);
-    phases += x.phase;
+  long allocations = 0;
+  {
+    test::AllocationScope scope;
+    for (int j = -10; j <= 3000; ++j) {
+      const double t = traj.duration() * j / 2900.0;
+      const TrajectorySample x = traj.sample(t);
+      acc += x.state() + traj.state(t);
+      qdd += traj.acceleration(t);
+      phases += x.phase;
+    }
+    allocations = scope.allocations();
   }
-  const long after = g_allocations.load();
-  CHECK(after == before);
+  CHECK(allocations == 0);
   CHECK(acc.allFinite());
   CHECK(qdd.allFinite());
   CHECK(phases > 0);
