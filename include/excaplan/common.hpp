@@ -63,6 +63,34 @@ inline Scalar constant_like(const Scalar& x, double c) noexcept {
   }
 }
 
+/// atan2 for any scalar. Eigen's AutoDiffScalar atan2 returns a dynamic-size derivative
+/// vector, i.e. one heap allocation per call (43 000 per MPC solve), and Eigen has no AD atan;
+/// this one is built from sqrt, asin and acos, each used where its argument is at most 1/√2
+/// in magnitude (well conditioned), so every AD order stays fixed-size and exact. The cut is
+/// that of std::atan2 (y = 0, x < 0).
+template <typename Scalar>
+inline Scalar atan2(const Scalar& y, const Scalar& x) {
+  if constexpr (std::is_arithmetic_v<Scalar>) {
+    return std::atan2(y, x);
+  } else {
+    using std::acos;
+    using std::asin;
+    using std::sqrt;
+    const double yv = value_of(y), xv = value_of(x);
+    if (xv == 0.0 && yv == 0.0) return constant_like(y, std::atan2(yv, xv));  // no direction
+    const Scalar r = sqrt(x * x + y * y);
+    if (std::abs(xv) >= std::abs(yv)) {
+      const Scalar sine = y / r;
+      const Scalar a = asin(sine);  // in [-π/4, π/4]
+      if (xv > 0.0) return a;
+      return constant_like(y, std::signbit(yv) ? -M_PI : M_PI) - a;
+    }
+    const Scalar cosine = x / r;
+    const Scalar a = acos(cosine);  // in [π/4, 3π/4]
+    return yv > 0.0 ? a : Scalar(-a);
+  }
+}
+
 template <typename Derived>
 inline bool all_finite(const Eigen::MatrixBase<Derived>& m) {
   // (row, col) access: works for blocks and strided maps, and for AD scalars.

@@ -99,9 +99,9 @@ TEST_CASE("LocalPlanner::plan() does not allocate", "[local][no_allocation]") {
                   << ", Eigen malloc assertions: " << count.eigen());
   CHECK(count.heap() == 0);
   if (count.eigen() != 0) WARN("Eigen reported " << count.eigen() << " allocations (see the file comment)");
-  // Reported, not yet required: Eigen mallocs inside Linkage::evaluate_lengths<AutoDiffScalar>
-  // (the constraint Jacobians of FlMpcProblem). Make it a CHECK once that path is fixed.
-  if (count.malloc_heap() != 0) WARN("plan() made " << count.malloc_heap() << " direct malloc/free calls");
+  // Eigen's dynamic objects allocate through malloc, not operator new: Eigen's AD atan2 did so
+  // once per model Jacobian (43 000 calls per plan) until the linkage used detail::atan2.
+  CHECK(count.malloc_heap() == 0);
 }
 
 TEST_CASE("FeasibilityFilter::project() does not allocate, active sets of every size", "[local][no_allocation]") {

@@ -2,6 +2,8 @@
 #include "support/model_fixtures.hpp"
 
 #include <catch2/catch.hpp>
+#include <cmath>
+#include <random>
 #include <unsupported/Eigen/AutoDiff>
 
 using namespace excaplan;
@@ -156,4 +158,40 @@ TEST_CASE("the bucket four-bar closes: link lengths hold at the solved pins", "[
     const Eigen::Vector2d Q(p.geometry.arm_length, 0.0);
     CHECK(cross2(Eigen::Vector2d(Q - pins.J), Eigen::Vector2d(pins.L - pins.J)) > 0.0);
   }
+}
+
+TEST_CASE("detail::atan2 matches std::atan2 with exact first and second AD derivatives",
+          "[linkage][autodiff]") {
+  // Eigen's own AD atan2 allocates (dynamic derivative type); the linkage uses this one.
+  using AD = Eigen::AutoDiffScalar<Eigen::Vector2d>;
+  using AD2 = Eigen::AutoDiffScalar<Eigen::Matrix<AD, 2, 1>>;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> angle(-M_PI, M_PI), radius(1e-3, 10.0);
+  double worst_value = 0.0, worst_first = 0.0, worst_second = 0.0;
+  for (int trial = 0; trial < 4000; ++trial) {
+    double t = angle(rng);
+    if (trial < 8) t = -M_PI + trial * M_PI / 4;  // the octant boundaries, incl. -π and the axes
+    const double r = radius(rng), xv = r * std::cos(t), yv = r * std::sin(t);
+    worst_value = std::max(worst_value, std::abs(detail::atan2(yv, xv) - std::atan2(yv, xv)));
+    // First order: ∂/∂y = x/r², ∂/∂x = −y/r².
+    const AD a = detail::atan2(AD(yv, 2, 0), AD(xv, 2, 1));
+    const double r2 = xv * xv + yv * yv;
+    worst_value = std::max(worst_value, std::abs(a.value() - std::atan2(yv, xv)));
+    worst_first = std::max(worst_first, std::abs(a.derivatives()(0) - xv / r2) * r2 +
+                                            std::abs(a.derivatives()(1) + yv / r2) * r2);
+    // Second order: ∂²/∂y² = −2xy/r⁴, ∂²/∂y∂x = (y² − x²)/r⁴, ∂²/∂x² = 2xy/r⁴.
+    Eigen::Matrix<AD, 2, 1> dy, dx;
+    dy << AD(1.0, Eigen::Vector2d::Zero()), AD(0.0, Eigen::Vector2d::Zero());
+    dx << AD(0.0, Eigen::Vector2d::Zero()), AD(1.0, Eigen::Vector2d::Zero());
+    const AD2 b = detail::atan2(AD2(AD(yv, 2, 0), dy), AD2(AD(xv, 2, 1), dx));
+    const double r4 = r2 * r2;
+    Eigen::Matrix2d expected;
+    expected << -2 * xv * yv / r4, (yv * yv - xv * xv) / r4, (yv * yv - xv * xv) / r4, 2 * xv * yv / r4;
+    Eigen::Matrix2d got;
+    for (int i = 0; i < 2; ++i) got.row(i) = b.derivatives()(i).derivatives().transpose();
+    worst_second = std::max(worst_second, (got - expected).cwiseAbs().maxCoeff() * r4);
+  }
+  CHECK(worst_value < 1e-14);
+  CHECK(worst_first < 1e-12);
+  CHECK(worst_second < 1e-10);
 }

@@ -174,10 +174,9 @@ class BucketLinkage {
   /// theta_K from the pins (the rotation that takes the bucket's L pin to where it is).
   template <typename Scalar>
   Scalar angle_of(const Pins<Scalar>& pins) const {
-    using std::atan2;
     const Vector2<Scalar> v = pins.L - Q_.cast<Scalar>();
     const Vector2<Scalar> w = l_.cast<Scalar>();
-    return atan2(cross2(v, w), v.dot(w));
+    return detail::atan2(cross2(v, w), v.dot(w));
   }
 
   /// L_K, dL_K/dtheta_K and d2L_K/dtheta_K^2 by implicit differentiation of the loop closure
