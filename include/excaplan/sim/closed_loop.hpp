@@ -171,8 +171,9 @@ class ClosedLoop {
         stats.mpc_solve_ms.push_back(solve_ms);
         ++stats.mpc_calls;
         if (p.status != solver::Status::solved) ++stats.mpc_not_solved;
-        if (!p.usable()) ++stats.mpc_unusable;
-        if (p.usable()) {
+        if (!p.usable()) {
+          ++stats.mpc_unusable;  // keep tracking the previous plan
+        } else {
           stats.max_violation.merge(p.violation);
           for (int k = 0; k <= p.horizon(); ++k) knots_.col(k) = p.states[std::size_t(k)];
           for (int k = 0; k < p.horizon(); ++k) inputs_.col(k) = p.v[std::size_t(k)];
