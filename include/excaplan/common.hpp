@@ -3,6 +3,8 @@
 /// @brief Fixed-size vector aliases, the error type thrown at set-up time and scalar helpers
 ///        shared by every part of excaplan.
 
+#include "excaplan/config.hpp"
+
 #include <Eigen/Core>
 
 #include <cmath>
