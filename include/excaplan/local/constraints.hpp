@@ -180,39 +180,19 @@ class PhysicalConstraints {
   }
 
   /// @brief d^2 smax / ds^2 = eps^2 / (2 (s^2 + eps^2)^(3/2)) > 0.
-  double smooth_max_curvature(double s) const noexcept {
-    const double r2 = s * s + eps_ * eps_;
-    return 0.5 * eps_ * eps_ / (r2 * std::sqrt(r2));
-  }
+  double smooth_max_curvature(double s) const noexcept;
 
   /// @brief Exact pump flows f (eq. 10d), m^3/s.
-  Eigen::Vector2d flows(const Eigen::Vector4d& qdot) const noexcept {
-    const Eigen::Vector4d ext = qdot.cwiseMax(0.0), ret = (-qdot).cwiseMax(0.0);
-    return limits_.pump_area_extend * ext + limits_.pump_area_retract * ret;
-  }
+  Eigen::Vector2d flows(const Eigen::Vector4d& qdot) const noexcept;
   /// @brief Smoothed pump flows (upper bounds of flows()), m^3/s.
-  Eigen::Vector2d smooth_flows(const Eigen::Vector4d& qdot) const noexcept {
-    Eigen::Vector4d ext, ret;
-    for (int j = 0; j < 4; ++j) {
-      ext(j) = smooth_max(qdot(j));
-      ret(j) = smooth_max(-qdot(j));
-    }
-    return limits_.pump_area_extend * ext + limits_.pump_area_retract * ret;
-  }
+  Eigen::Vector2d smooth_flows(const Eigen::Vector4d& qdot) const noexcept;
 
   /// @brief The 17 stage values at (x, u); `smooth` selects the solver's flow formula,
   ///        otherwise the exact one (for reporting).
-  void stage_values(const Vector8d& x, const Eigen::Vector4d& u, bool smooth, StageVector& c) const noexcept {
-    input_values(x, u, c);
-    state_values(x, smooth, c.template segment<8>(ConstraintIndex::state_only_begin));
-  }
+  void stage_values(const Vector8d& x, const Eigen::Vector4d& u, bool smooth, StageVector& c) const noexcept;
 
   /// @brief Rows 0..8 (force, power), which depend on u (and on qdot_L for the power).
-  void input_values(const Vector8d& x, const Eigen::Vector4d& u, StageVector& c) const noexcept {
-    c.template segment<4>(ConstraintIndex::force_upper) = (u - limits_.force_max).cwiseProduct(inv_force_max_);
-    c.template segment<4>(ConstraintIndex::force_lower) = (limits_.force_min - u).cwiseProduct(inv_force_min_);
-    c(ConstraintIndex::power) = (u.dot(x.template tail<4>()) - limits_.power_max) * inv_power_;
-  }
+  void input_values(const Vector8d& x, const Eigen::Vector4d& u, StageVector& c) const noexcept;
 
   /// @brief Rows 9..16 (strokes, flows), which depend on the state only, into an 8-vector
   ///        ordered like the stage rows (or like the terminal rows: the layouts agree).
@@ -228,18 +208,7 @@ class PhysicalConstraints {
 
   /// @brief Jacobian rows 0..8 with respect to x and u, given u(x, .) and du/dx.
   ///        Rows of cx/cu outside 0..8 are not touched.
-  void input_jacobians(const Vector8d& x, const Eigen::Vector4d& u, const Eigen::Matrix<double, 4, 8>& du_dx,
-                       const Eigen::Matrix4d& du_dv, StageJacobianX& cx, StageJacobianU& cu) const noexcept {
-    cx.template middleRows<4>(ConstraintIndex::force_upper) = inv_force_max_.asDiagonal() * du_dx;
-    cx.template middleRows<4>(ConstraintIndex::force_lower) = -(inv_force_min_.asDiagonal() * du_dx);
-    cu.template middleRows<4>(ConstraintIndex::force_upper) = inv_force_max_.asDiagonal() * du_dv;
-    cu.template middleRows<4>(ConstraintIndex::force_lower) = -(inv_force_min_.asDiagonal() * du_dv);
-    // p = u^T qdot: dp/dx = qdot^T du/dx + [0, u^T], dp/dv = qdot^T du/dv.
-    const Eigen::Vector4d qdot = x.template tail<4>();
-    cx.row(ConstraintIndex::power).noalias() = inv_power_ * (qdot.transpose() * du_dx);
-    cx.row(ConstraintIndex::power).template tail<4>() += inv_power_ * u.transpose();
-    cu.row(ConstraintIndex::power).noalias() = inv_power_ * (qdot.transpose() * du_dv);
-  }
+  void input_jacobians(const Vector8d& x, const Eigen::Vector4d& u, const Eigen::Matrix<double, 4, 8>& du_dx, const Eigen::Matrix4d& du_dv, StageJacobianX& cx, StageJacobianU& cu) const noexcept;
 
   /// @brief Jacobian of the 8 state-only rows (smoothed flows) with respect to x, ordered
   ///        like state_values().
@@ -260,16 +229,7 @@ class PhysicalConstraints {
 
   /// @brief Diagonal of sum_i w_i d^2 c_flow,i / dqdot^2 (the smoothed flows are convex and
   ///        separable in qdot), given the weights w of the two flow rows.
-  Eigen::Vector4d flow_curvature(const Eigen::Vector4d& qdot, const Eigen::Vector2d& w) const noexcept {
-    Eigen::Vector4d h;
-    for (int j = 0; j < 4; ++j) {
-      const double ce = smooth_max_curvature(qdot(j)), cr = smooth_max_curvature(-qdot(j));
-      h(j) = 0.0;
-      for (int i = 0; i < 2; ++i)
-        h(j) += w(i) * inv_flow_(i) * (limits_.pump_area_extend(i, j) * ce + limits_.pump_area_retract(i, j) * cr);
-    }
-    return h;
-  }
+  Eigen::Vector4d flow_curvature(const Eigen::Vector4d& qdot, const Eigen::Vector2d& w) const noexcept;
 
   /// @brief The 8 terminal values at x_N (smoothed or exact flows).
   void terminal_values(const Vector8d& x, bool smooth, TerminalVector& c) const noexcept { state_values(x, smooth, c); }
@@ -278,16 +238,7 @@ class PhysicalConstraints {
 
   /// @brief Exact violation report of one stage: force and power of (x, u) when `with_input`,
   ///        strokes and flows of x when `with_state`, merged into `out`.
-  void report_stage(const Vector8d& x, const Eigen::Vector4d& u, bool with_input, bool with_state,
-                    FamilyViolation& out) const noexcept {
-    StageVector c;
-    stage_values(x, u, false, c);
-    for (int i = 0; i < ConstraintIndex::stage_count; ++i) {
-      const bool state_only = i >= ConstraintIndex::state_only_begin;
-      if ((state_only && with_state) || (!state_only && with_input))
-        out.include(ConstraintIndex::stage_family(i), c(i));
-    }
-  }
+  void report_stage(const Vector8d& x, const Eigen::Vector4d& u, bool with_input, bool with_state, FamilyViolation& out) const noexcept;
 
  private:
   Limits limits_;
@@ -299,3 +250,7 @@ class PhysicalConstraints {
 };
 
 }  // namespace excaplan::local
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/local/constraints.hxx"
+#endif

@@ -152,26 +152,7 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
   // ---- data ------------------------------------------------------------------------------------
 
   /// @brief Replaces the weights (recomputes P). Throws on non-positive scales.
-  void set_weights(const MpcWeights& w) {
-    const auto positive = [](const Eigen::Vector4d& v) { return excaplan::detail::all_finite(v) && (v.array() > 0.0).all(); };
-    if (!positive(w.position_scale) || !positive(w.velocity_scale) || !positive(w.acceleration_scale) ||
-        !(std::isfinite(w.terminal_scale) && w.terminal_scale >= 0.0) || !(std::isfinite(w.cost_scale) && w.cost_scale > 0.0))
-      excaplan::detail::raise("FlMpcProblem: weights must be positive and finite");
-    weights_ = w;
-    double_integrator(dt_, A_, B_);
-    Q_.setZero();
-    Q_.diagonal() << w.position_scale.array().square().inverse().matrix(),
-        w.velocity_scale.array().square().inverse().matrix();
-    R_ = w.acceleration_scale.array().square().inverse().matrix();
-    const Mxx P = riccati_cost_to_go(A_, B_, Q_, Eigen::Matrix4d(R_.asDiagonal()));
-    Q_ *= w.cost_scale;
-    R_ *= w.cost_scale;
-    P_ = (w.terminal_scale * w.cost_scale) * P;
-    Qd_ = Q_.diagonal();
-    // |dv|/|dqdot| of the tracker's own dynamics, sqrt(sigma_v/sigma_q): where the power
-    // majorant is tight (stage_constraint_hessian()).
-    power_ratio_ = (w.acceleration_scale.array() / w.position_scale.array()).sqrt().mean();
-  }
+  void set_weights(const MpcWeights& w);
 
   /// @brief Reference samples x_r,k (k = 0..N) and acceleration feed-forwards a_r,k (k = 0..N-1).
   Vx& reference_state(int k) noexcept { return x_ref_[static_cast<std::size_t>(k)]; }
@@ -207,13 +188,7 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
   /// @brief The initial state of the next solve: caches M_L(x_0) and h_L(x_0) for stage 0.
   ///        Call after set_disturbance() (the cache does not depend on Delta_hat_L, but on the
   ///        payload).
-  void set_initial_state(const Vx& x0) noexcept {
-    x0_ = x0;
-    const Eigen::Vector4d q = clamped(x0.head<4>());
-    const CylinderSpaceTerms<double> t = dyn_->terms(q, Eigen::Vector4d(x0.tail<4>()), payload_);
-    M0_ = t.M_L;
-    h0_ = t.h_L;
-  }
+  void set_initial_state(const Vx& x0) noexcept;
 
   // ---- FL ----------------------------------------------------------------------------------------
 
@@ -248,22 +223,8 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
     B = B_;
   }
 
-  double stage_cost(int k, const Vx& x, const Vu& v) const noexcept {
-    const auto s = static_cast<std::size_t>(k);
-    const Vx e = x - x_ref_[s];
-    const Vu w = v - a_ref_[s];
-    return e.dot(Qd_.cwiseProduct(e)) + w.dot(R_.cwiseProduct(w));
-  }
-  void stage_cost_derivatives(int k, const Vx& x, const Vu& v, Vx& lx, Vu& lu, Mxx& lxx, Muu& luu,
-                              Mux& lux) const noexcept {
-    const auto s = static_cast<std::size_t>(k);
-    lx = 2.0 * Qd_.cwiseProduct(x - x_ref_[s]);
-    lu = 2.0 * R_.cwiseProduct(v - a_ref_[s]);
-    lxx = 2.0 * Q_;
-    luu.setZero();
-    luu.diagonal() = 2.0 * R_;
-    lux.setZero();
-  }
+  double stage_cost(int k, const Vx& x, const Vu& v) const noexcept;
+  void stage_cost_derivatives(int k, const Vx& x, const Vu& v, Vx& lx, Vu& lu, Mxx& lxx, Muu& luu, Mux& lux) const noexcept;
   double terminal_cost(const Vx& x) const noexcept {
     const Vx e = x - x_ref_[static_cast<std::size_t>(n_)];
     return e.dot(P_ * e);
@@ -278,25 +239,7 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
     constraints_.state_values(x, true, c.segment<8>(ConstraintIndex::state_only_begin));
   }
 
-  void stage_constraint_jacobians(int k, const Vx& x, const Vu& v, Vc& c, Mcx& cx, Mcu& cu) const noexcept {
-    constexpr int s0 = ConstraintIndex::state_only_begin;
-    cu.setZero();
-    cx.topRows<s0>().setZero();
-    constraints_.state_values(x, true, c.segment<8>(s0));
-    constraints_.state_jacobian(x, cx.middleRows<8>(s0));
-    if (k == 0 && x == x0_) {
-      // x_0 is fixed: u = h_L(x0) + M_L(x0) v - Delta is affine in v; no x-Jacobian needed.
-      const Vu u = h0_ + M0_ * v - delta_;
-      constraints_.input_values(x, u, c);
-      constraints_.input_jacobians(x, u, Eigen::Matrix<double, 4, 8>::Zero(), M0_, cx, cu);
-      cx.topRows<s0>().setZero();
-      return;
-    }
-    const CylinderDynamics::InverseDynamicsJacobian& jac = model_jacobian(k, x, v);
-    const Vu u = jac.u - delta_;
-    constraints_.input_values(x, u, c);
-    constraints_.input_jacobians(x, u, jac.du_dx, jac.du_dv, cx, cu);
-  }
+  void stage_constraint_jacobians(int k, const Vx& x, const Vu& v, Vc& c, Mcx& cx, Mcu& cu) const noexcept;
 
   /// @brief Curvature sum_i w_i d^2 c_i of the constraints that Gauss-Newton misses (optional
   ///        AlDdp member, called after stage_constraint_jacobians() at the same point):
@@ -308,28 +251,8 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
   ///          of the weights (about 7 s^-1, the tracker's own bandwidth), so that the model
   ///          never under-estimates the penalty's curvature;
   ///        - force rows are left to Gauss-Newton (affine in v, mildly curved in x).
-  void stage_constraint_hessian(int k, const Vx& x, const Vu& v, const Vc& w, Mxx& hxx, Muu& huu,
-                                Mux& hux) const noexcept {
-    hxx.setZero();
-    huu.setZero();
-    hux.setZero();
-    const Eigen::Vector2d wf = w.segment<2>(ConstraintIndex::flow);
-    if (!wf.isZero(0.0)) hxx.diagonal().tail<4>() = constraints_.flow_curvature(x.tail<4>(), wf);
-    const double wp = w(ConstraintIndex::power) / constraints_.limits().power_max;
-    if (wp > 0.0) {
-      const Eigen::Matrix4d& M = (k == 0 && x == x0_) ? M0_ : model_jacobian(k, x, v, false).du_dv;
-      const double g = power_ratio_;
-      hxx.bottomRightCorner<4, 4>().noalias() += (wp * g) * M;
-      huu.noalias() += (wp / g) * M;
-      hux.rightCols<4>().noalias() += wp * M;
-    }
-  }
-  void terminal_constraint_hessian(const Vx& x, const Vct& w, Mxx& hxx) const noexcept {
-    hxx.setZero();
-    const Eigen::Vector2d wf = w.segment<2>(ConstraintIndex::terminal_flow);
-    if (wf.isZero(0.0)) return;
-    hxx.diagonal().tail<4>() = constraints_.flow_curvature(x.tail<4>(), wf);
-  }
+  void stage_constraint_hessian(int k, const Vx& x, const Vu& v, const Vc& w, Mxx& hxx, Muu& huu, Mux& hux) const noexcept;
+  void terminal_constraint_hessian(const Vx& x, const Vct& w, Mxx& hxx) const noexcept;
 
   void terminal_constraints(const Vx& x, Vct& c) const noexcept { constraints_.terminal_values(x, true, c); }
   void terminal_constraint_jacobian(const Vx& x, Vct& c, Mctx& cx) const noexcept {
@@ -359,23 +282,7 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
   /// The model's u, du/dx, du/dv at (x, v) for stage k, from the per-stage cache when the
   /// point is the one evaluated last at this stage (a rejected step, a multiplier update and a
   /// shifted warm start all revisit points exactly), else evaluated and stored.
-  const CylinderDynamics::InverseDynamicsJacobian& model_jacobian(int k, const Vx& x, const Vu& v,
-                                                                   bool count = true) const noexcept {
-    JacobianCache& e = cache_[static_cast<std::size_t>(k)];
-    if (e.valid && e.x == x && e.v == v) {
-      if (count) ++cache_hits_;
-      return e.jac;
-    }
-    const Eigen::Vector4d q = x.head<4>(), qc = clamped(q);
-    dyn_->inverse_dynamics_jacobian(qc, Eigen::Vector4d(x.tail<4>()), v, payload_, e.jac);
-    for (int j = 1; j < 4; ++j)
-      if (qc(j) != q(j)) e.jac.du_dx.col(j).setZero();  // the clamped model does not move with q_j
-    e.x = x;
-    e.v = v;
-    e.valid = true;
-    ++model_jacobians_;
-    return e.jac;
-  }
+  const CylinderDynamics::InverseDynamicsJacobian& model_jacobian(int k, const Vx& x, const Vu& v, bool count = true) const noexcept;
 
   /// u at stage k: the cached affine map at x_0, the model elsewhere.
   Vu input(int k, const Vx& x, const Vu& v) const noexcept {
@@ -412,3 +319,10 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
 };
 
 }  // namespace excaplan::local
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/local/mpc_problem.hxx"
+#else
+// The MPC's solver is compiled once, in excaplan::compiled (src/local/mpc_solver.cpp).
+extern template class excaplan::solver::AlDdp<excaplan::local::FlMpcProblem>;
+#endif

@@ -6,8 +6,6 @@
 #include "excaplan/model/dynamics.hpp"
 #include "excaplan/model/linkage.hpp"
 
-#include <unsupported/Eigen/AutoDiff>
-
 #include <array>
 
 namespace excaplan {
@@ -66,22 +64,7 @@ class CylinderDynamics {
     Eigen::Matrix<double, 4, 8> du_dx;
     Eigen::Matrix4d du_dv;  ///< = M_L
   };
-  void inverse_dynamics_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, const Eigen::Vector4d& v,
-                                 double payload_mass, InverseDynamicsJacobian& out) const noexcept {
-    // u is quadratic in qdot_L and linear in v, so those columns are analytic from M and dM/dq;
-    // only the dependence on q_L (through the linkage and the configuration) goes through
-    // forward-mode AD, in 4 directions instead of 12.
-    using AD = Eigen::AutoDiffScalar<Eigen::Vector4d>;
-    Vector4<AD> L;
-    for (int j = 0; j < 4; ++j) L(j) = AD(q_L(j), 4, j);
-    const Vector4<AD> u = inverse_dynamics(L, qdot_L.cast<AD>(), v.cast<AD>(), payload_mass);
-    for (int i = 0; i < 4; ++i) {
-      out.u(i) = u(i).value();
-      out.du_dx.template block<1, 4>(i, 0) = u(i).derivatives().transpose();
-    }
-
-    out.du_dx.template block<4, 4>(0, 4) = velocity_jacobian(q_L, qdot_L, payload_mass, out.du_dv);
-  }
+  void inverse_dynamics_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, const Eigen::Vector4d& v, double payload_mass, InverseDynamicsJacobian& out) const noexcept;
 
   /// M_L, h_L and their derivatives with respect to x = [q_L; qdot_L] (M_L does not depend on
   /// qdot_L).
@@ -91,23 +74,7 @@ class CylinderDynamics {
     std::array<Eigen::Matrix4d, 4> dM_L_dq_L;  ///< dM_L/dq_L,j for j = 0..3
     Eigen::Matrix<double, 4, 8> dh_L_dx;
   };
-  void terms_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, double payload_mass,
-                      TermsJacobian& out) const noexcept {
-    using AD = Eigen::AutoDiffScalar<Eigen::Vector4d>;
-    Vector4<AD> L;
-    for (int j = 0; j < 4; ++j) L(j) = AD(q_L(j), 4, j);
-    const CylinderSpaceTerms<AD> t = terms(L, qdot_L.cast<AD>(), payload_mass);
-    for (int i = 0; i < 4; ++i) {
-      out.h_L(i) = t.h_L(i).value();
-      out.dh_L_dx.template block<1, 4>(i, 0) = t.h_L(i).derivatives().transpose();
-      for (int k = 0; k < 4; ++k) {
-        out.M_L(i, k) = t.M_L(i, k).value();
-        for (int j = 0; j < 4; ++j) out.dM_L_dq_L[j](i, k) = t.M_L(i, k).derivatives()(j);
-      }
-    }
-    Eigen::Matrix4d M_L;
-    out.dh_L_dx.template block<4, 4>(0, 4) = velocity_jacobian(q_L, qdot_L, payload_mass, M_L);
-  }
+  void terms_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, double payload_mass, TermsJacobian& out) const noexcept;
 
   /// qddot_L = M_L^-1 (u + Delta_L - h_L).
   template <typename D1, typename D2, typename D3>
@@ -124,25 +91,7 @@ class CylinderDynamics {
 
   /// dh_L/dqdot_L (= du/dqdot_L of the inverse dynamics for any v), and M_L on the side. Affine
   /// in qdot_L (h_L is quadratic in it), which second-order users exploit.
-  Eigen::Matrix4d velocity_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, double payload_mass,
-                                    Eigen::Matrix4d& M_L) const noexcept {
-    const LinkageState<double> s = linkage_.evaluate_lengths(q_L);
-    const Eigen::Vector4d jl = s.dtheta_dL(), j2 = s.d2theta_dL2();
-    const Eigen::Vector4d w = jl.cwiseProduct(qdot_L);
-    const MassMatrixDerivatives<double> d = joint_.mass_matrix_derivatives(s.q_theta, payload_mass);
-    // d(C(q, w) w)/dw = Mdot + [dM_m w]_(column m) - [dM_k w]^T_(row k).
-    Eigen::Matrix4d dc_dw = Eigen::Matrix4d::Zero();
-    for (int m = 1; m < 4; ++m) {
-      const Eigen::Vector4d dMw = d.dM[m] * w;
-      dc_dw.noalias() += d.dM[m] * w(m);
-      dc_dw.col(m) += dMw;
-      dc_dw.row(m) -= dMw.transpose();
-    }
-    // h_L = jl .* (M (j2 .* qdot_L^2) + c(q, jl .* qdot_L) + G).
-    const Eigen::Matrix4d dtau = d.M * (2.0 * j2.cwiseProduct(qdot_L)).asDiagonal() + dc_dw * jl.asDiagonal();
-    M_L = jl.asDiagonal() * d.M * jl.asDiagonal();
-    return jl.asDiagonal() * dtau;
-  }
+  Eigen::Matrix4d velocity_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, double payload_mass, Eigen::Matrix4d& M_L) const noexcept;
 
  private:
   Linkage linkage_;
@@ -150,3 +99,7 @@ class CylinderDynamics {
 };
 
 }  // namespace excaplan
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/model/cylinder_dynamics.hxx"
+#endif

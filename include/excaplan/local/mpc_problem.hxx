@@ -1,0 +1,116 @@
+#pragma once
+/// @file mpc_problem.hxx
+/// @brief Definitions of mpc_problem.hpp: included by it in header-only mode, compiled into
+///        excaplan::compiled by src/local/mpc_problem.cpp otherwise.
+
+#include "excaplan/local/mpc_problem.hpp"
+
+namespace excaplan::local {
+
+EXCAPLAN_INLINE void FlMpcProblem::set_weights(const MpcWeights& w) {
+  const auto positive = [](const Eigen::Vector4d& v) { return excaplan::detail::all_finite(v) && (v.array() > 0.0).all(); };
+  if (!positive(w.position_scale) || !positive(w.velocity_scale) || !positive(w.acceleration_scale) ||
+      !(std::isfinite(w.terminal_scale) && w.terminal_scale >= 0.0) || !(std::isfinite(w.cost_scale) && w.cost_scale > 0.0))
+    excaplan::detail::raise("FlMpcProblem: weights must be positive and finite");
+  weights_ = w;
+  double_integrator(dt_, A_, B_);
+  Q_.setZero();
+  Q_.diagonal() << w.position_scale.array().square().inverse().matrix(),
+      w.velocity_scale.array().square().inverse().matrix();
+  R_ = w.acceleration_scale.array().square().inverse().matrix();
+  const Mxx P = riccati_cost_to_go(A_, B_, Q_, Eigen::Matrix4d(R_.asDiagonal()));
+  Q_ *= w.cost_scale;
+  R_ *= w.cost_scale;
+  P_ = (w.terminal_scale * w.cost_scale) * P;
+  Qd_ = Q_.diagonal();
+  // |dv|/|dqdot| of the tracker's own dynamics, sqrt(sigma_v/sigma_q): where the power
+  // majorant is tight (stage_constraint_hessian()).
+  power_ratio_ = (w.acceleration_scale.array() / w.position_scale.array()).sqrt().mean();
+}
+
+EXCAPLAN_INLINE void FlMpcProblem::set_initial_state(const Vx& x0) noexcept {
+  x0_ = x0;
+  const Eigen::Vector4d q = clamped(x0.head<4>());
+  const CylinderSpaceTerms<double> t = dyn_->terms(q, Eigen::Vector4d(x0.tail<4>()), payload_);
+  M0_ = t.M_L;
+  h0_ = t.h_L;
+}
+
+EXCAPLAN_INLINE double FlMpcProblem::stage_cost(int k, const Vx& x, const Vu& v) const noexcept {
+  const auto s = static_cast<std::size_t>(k);
+  const Vx e = x - x_ref_[s];
+  const Vu w = v - a_ref_[s];
+  return e.dot(Qd_.cwiseProduct(e)) + w.dot(R_.cwiseProduct(w));
+}
+
+EXCAPLAN_INLINE void FlMpcProblem::stage_cost_derivatives(int k, const Vx& x, const Vu& v, Vx& lx, Vu& lu, Mxx& lxx, Muu& luu, Mux& lux) const noexcept {
+  const auto s = static_cast<std::size_t>(k);
+  lx = 2.0 * Qd_.cwiseProduct(x - x_ref_[s]);
+  lu = 2.0 * R_.cwiseProduct(v - a_ref_[s]);
+  lxx = 2.0 * Q_;
+  luu.setZero();
+  luu.diagonal() = 2.0 * R_;
+  lux.setZero();
+}
+
+EXCAPLAN_INLINE void FlMpcProblem::stage_constraint_jacobians(int k, const Vx& x, const Vu& v, Vc& c, Mcx& cx, Mcu& cu) const noexcept {
+  constexpr int s0 = ConstraintIndex::state_only_begin;
+  cu.setZero();
+  cx.topRows<s0>().setZero();
+  constraints_.state_values(x, true, c.segment<8>(s0));
+  constraints_.state_jacobian(x, cx.middleRows<8>(s0));
+  if (k == 0 && x == x0_) {
+    // x_0 is fixed: u = h_L(x0) + M_L(x0) v - Delta is affine in v; no x-Jacobian needed.
+    const Vu u = h0_ + M0_ * v - delta_;
+    constraints_.input_values(x, u, c);
+    constraints_.input_jacobians(x, u, Eigen::Matrix<double, 4, 8>::Zero(), M0_, cx, cu);
+    cx.topRows<s0>().setZero();
+    return;
+  }
+  const CylinderDynamics::InverseDynamicsJacobian& jac = model_jacobian(k, x, v);
+  const Vu u = jac.u - delta_;
+  constraints_.input_values(x, u, c);
+  constraints_.input_jacobians(x, u, jac.du_dx, jac.du_dv, cx, cu);
+}
+
+EXCAPLAN_INLINE void FlMpcProblem::stage_constraint_hessian(int k, const Vx& x, const Vu& v, const Vc& w, Mxx& hxx, Muu& huu, Mux& hux) const noexcept {
+  hxx.setZero();
+  huu.setZero();
+  hux.setZero();
+  const Eigen::Vector2d wf = w.segment<2>(ConstraintIndex::flow);
+  if (!wf.isZero(0.0)) hxx.diagonal().tail<4>() = constraints_.flow_curvature(x.tail<4>(), wf);
+  const double wp = w(ConstraintIndex::power) / constraints_.limits().power_max;
+  if (wp > 0.0) {
+    const Eigen::Matrix4d& M = (k == 0 && x == x0_) ? M0_ : model_jacobian(k, x, v, false).du_dv;
+    const double g = power_ratio_;
+    hxx.bottomRightCorner<4, 4>().noalias() += (wp * g) * M;
+    huu.noalias() += (wp / g) * M;
+    hux.rightCols<4>().noalias() += wp * M;
+  }
+}
+
+EXCAPLAN_INLINE void FlMpcProblem::terminal_constraint_hessian(const Vx& x, const Vct& w, Mxx& hxx) const noexcept {
+  hxx.setZero();
+  const Eigen::Vector2d wf = w.segment<2>(ConstraintIndex::terminal_flow);
+  if (wf.isZero(0.0)) return;
+  hxx.diagonal().tail<4>() = constraints_.flow_curvature(x.tail<4>(), wf);
+}
+
+EXCAPLAN_INLINE const CylinderDynamics::InverseDynamicsJacobian& FlMpcProblem::model_jacobian(int k, const Vx& x, const Vu& v, bool count) const noexcept {
+  JacobianCache& e = cache_[static_cast<std::size_t>(k)];
+  if (e.valid && e.x == x && e.v == v) {
+    if (count) ++cache_hits_;
+    return e.jac;
+  }
+  const Eigen::Vector4d q = x.head<4>(), qc = clamped(q);
+  dyn_->inverse_dynamics_jacobian(qc, Eigen::Vector4d(x.tail<4>()), v, payload_, e.jac);
+  for (int j = 1; j < 4; ++j)
+    if (qc(j) != q(j)) e.jac.du_dx.col(j).setZero();  // the clamped model does not move with q_j
+  e.x = x;
+  e.v = v;
+  e.valid = true;
+  ++model_jacobians_;
+  return e.jac;
+}
+
+}  // namespace excaplan::local

@@ -1,0 +1,2 @@
+// constraints.hpp, compiled once for excaplan::compiled.
+#include "excaplan/local/constraints.hxx"

@@ -1,0 +1,2 @@
+// feasibility_filter.hpp, compiled once for excaplan::compiled.
+#include "excaplan/local/feasibility_filter.hxx"

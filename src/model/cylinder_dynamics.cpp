@@ -1,0 +1,2 @@
+// cylinder_dynamics.hpp, compiled once for excaplan::compiled.
+#include "excaplan/model/cylinder_dynamics.hxx"
