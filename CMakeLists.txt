@@ -15,6 +15,9 @@ option(EXCAPLAN_BUILD_BENCHMARKS "Build the Google Benchmark binaries" ${EXCAPLA
 option(EXCAPLAN_BUILD_EXAMPLES "Build the example programs" ${EXCAPLAN_TOP_LEVEL})
 option(EXCAPLAN_INSTALL "Generate the install target" ON)
 option(EXCAPLAN_SANITIZE "Build own targets with ASan and UBSan" OFF)
+option(EXCAPLAN_BUILD_COMPILED
+  "Build excaplan::compiled: the double-precision definitions compiled once (see docs/build-time.md)" ON)
+option(EXCAPLAN_USE_COMPILED "Build the tests, examples and benchmarks against excaplan::compiled" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -83,6 +86,40 @@ if(EXCAPLAN_SANITIZE)
     -fsanitize=address,undefined -fno-sanitize-recover=all)
 endif()
 
+# ---- optional compiled mode: excaplan::compiled -------------------------------------------------
+# The headers' .hxx definitions (src/**/*.cpp include one each) built once, with the components
+# found above; its users get EXCAPLAN_COMPILED and see declarations only.
+if(EXCAPLAN_BUILD_COMPILED)
+  file(GLOB_RECURSE _compiled_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+  if(NOT TARGET excaplan::json)
+    list(FILTER _compiled_sources EXCLUDE REGEX "/src/io/")
+  endif()
+  add_library(excaplan_compiled STATIC ${_compiled_sources})
+  add_library(excaplan::compiled ALIAS excaplan_compiled)
+  target_compile_definitions(excaplan_compiled PUBLIC EXCAPLAN_COMPILED)
+  target_link_libraries(excaplan_compiled PUBLIC excaplan PRIVATE excaplan_project_flags)
+  foreach(component IN LISTS EXCAPLAN_COMPONENTS)
+    target_link_libraries(excaplan_compiled PUBLIC excaplan_${component})
+  endforeach()
+  set_target_properties(excaplan_compiled PROPERTIES EXPORT_NAME compiled POSITION_INDEPENDENT_CODE ON)
+  set(EXCAPLAN_COMPILED_WITH ${EXCAPLAN_COMPONENTS})
+  list(APPEND EXCAPLAN_COMPONENTS compiled)
+  message(STATUS "excaplan::compiled: ${EXCAPLAN_COMPILED_WITH}")
+elseif(EXCAPLAN_USE_COMPILED)
+  set(EXCAPLAN_USE_COMPILED OFF)
+endif()
+
+# What the project's own tests, examples and benchmarks link.
+add_library(excaplan_project_deps INTERFACE)
+if(EXCAPLAN_USE_COMPILED)
+  target_link_libraries(excaplan_project_deps INTERFACE excaplan_compiled)
+else()
+  target_link_libraries(excaplan_project_deps INTERFACE excaplan)
+  foreach(component IN LISTS EXCAPLAN_COMPONENTS)
+    target_link_libraries(excaplan_project_deps INTERFACE excaplan_${component})
+  endforeach()
+endif()
+
 # ---- install -----------------------------------------------------------------------------------
 if(EXCAPLAN_INSTALL)
   set(EXCAPLAN_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/excaplan/cmake)
@@ -91,7 +128,8 @@ if(EXCAPLAN_INSTALL)
   install(TARGETS excaplan EXPORT excaplanTargets)
   install(EXPORT excaplanTargets NAMESPACE excaplan:: DESTINATION ${EXCAPLAN_CMAKE_DIR})
   foreach(component IN LISTS EXCAPLAN_COMPONENTS)
-    install(TARGETS excaplan_${component} EXPORT excaplan_${component}Targets)
+    install(TARGETS excaplan_${component} EXPORT excaplan_${component}Targets
+            ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
     install(EXPORT excaplan_${component}Targets NAMESPACE excaplan::
             DESTINATION ${EXCAPLAN_CMAKE_DIR})
   endforeach()

@@ -20,12 +20,7 @@ foreach(area IN LISTS _areas)
   set(target excaplan_tests_${area})
   add_executable(${target} ${_sources} $<TARGET_OBJECTS:excaplan_catch_main>)
   target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-  target_link_libraries(${target} PRIVATE excaplan::excaplan Catch2::Catch2 excaplan_project_flags)
-  foreach(component json ipopt nlopt)
-    if(TARGET excaplan::${component})
-      target_link_libraries(${target} PRIVATE excaplan::${component})
-    endif()
-  endforeach()
+  target_link_libraries(${target} PRIVATE excaplan_project_deps Catch2::Catch2 excaplan_project_flags)
   target_compile_definitions(${target} PRIVATE
     EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" EXCAPLAN_BINARY_DIR="${PROJECT_BINARY_DIR}")
   catch_discover_tests(${target} TEST_PREFIX "${area}/" PROPERTIES LABELS ${area})
@@ -41,7 +36,11 @@ if(EXCAPLAN_INSTALL)
     COMMAND ${CMAKE_COMMAND} -S ${CMAKE_CURRENT_SOURCE_DIR}/package_test -B ${_consumer}
             -G ${CMAKE_GENERATOR} -DCMAKE_PREFIX_PATH=${_stage} -DCMAKE_BUILD_TYPE=Release)
   add_test(NAME package/build COMMAND ${CMAKE_COMMAND} --build ${_consumer})
-  add_test(NAME package/run COMMAND ${_consumer}/package_consumer)
+  add_test(NAME package/run COMMAND ${_consumer}/package_consumer ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json)
+  if(TARGET excaplan_compiled)
+    add_test(NAME package/run_compiled COMMAND ${_consumer}/package_consumer_compiled ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json)
+    set_tests_properties(package/run_compiled PROPERTIES FIXTURES_REQUIRED excaplan_consumer_built LABELS package)
+  endif()
   add_test(NAME package/unknown_component
     COMMAND ${CMAKE_COMMAND} -S ${CMAKE_CURRENT_SOURCE_DIR}/package_test
             -B ${CMAKE_CURRENT_BINARY_DIR}/package_bad -G ${CMAKE_GENERATOR}

@@ -1,6 +1,12 @@
 // Both back ends through excaplan::nlp::solve: known optima, limits, failures, agreement.
 #include "excaplan/nlp/check.hpp"
 #include "excaplan/nlp/solve.hpp"
+#if defined(EXCAPLAN_HAS_IPOPT)
+#include "excaplan/ipopt.hpp"
+#endif
+#if defined(EXCAPLAN_HAS_NLOPT)
+#include "excaplan/nlopt.hpp"
+#endif
 #include "nlp/problems.hpp"
 
 #include <catch2/catch.hpp>

@@ -1,12 +1,19 @@
 cmake_minimum_required(VERSION 3.16)
 project(excaplan_package_test LANGUAGES CXX)
 
+# A downstream project: the same consumer built header-only and against excaplan::compiled.
 set(_components ipopt nlopt json)
 if(EXCAPLAN_EXTRA_COMPONENT)
   list(APPEND _components ${EXCAPLAN_EXTRA_COMPONENT})
 endif()
-find_package(excaplan CONFIG REQUIRED COMPONENTS ${_components})
+find_package(excaplan CONFIG REQUIRED COMPONENTS ${_components} OPTIONAL_COMPONENTS compiled)
 
 add_executable(package_consumer main.cpp)
 target_link_libraries(package_consumer PRIVATE excaplan::excaplan excaplan::json excaplan::ipopt excaplan::nlopt)
 target_compile_definitions(package_consumer PRIVATE EXCAPLAN_DATA_DIR="${excaplan_DATA_DIR}")
+
+if(excaplan_compiled_FOUND)
+  add_executable(package_consumer_compiled main.cpp)
+  target_link_libraries(package_consumer_compiled PRIVATE excaplan::compiled)
+  target_compile_definitions(package_consumer_compiled PRIVATE EXCAPLAN_DATA_DIR="${excaplan_DATA_DIR}")
+endif()

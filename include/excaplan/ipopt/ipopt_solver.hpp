@@ -9,6 +9,7 @@
 #include "excaplan/nlp/detail/finish.hpp"
 #include "excaplan/nlp/detail/layout.hpp"
 #include "excaplan/nlp/problem.hpp"
+#include "excaplan/nlp/solve.hpp"
 #include "excaplan/nlp/status.hpp"
 
 #include <Eigen/Core>
@@ -431,5 +432,11 @@ inline Result solve_ipopt(Problem& problem, const Options& options = {}) noexcep
   result.solve_time = detail::seconds_since(start);
   return result;
 }
+
+namespace detail {
+/// Fills the ipopt slot of the back-end registry (solve.hpp) in every program that includes
+/// this header.
+inline const bool ipopt_registered = register_backend(Backend::ipopt, &solve_ipopt);
+}  // namespace detail
 
 }  // namespace excaplan::nlp

@@ -12,6 +12,7 @@
 #include "excaplan/nlp/detail/finish.hpp"
 #include "excaplan/nlp/detail/layout.hpp"
 #include "excaplan/nlp/problem.hpp"
+#include "excaplan/nlp/solve.hpp"
 #include "excaplan/nlp/status.hpp"
 
 #include <Eigen/Core>
@@ -400,5 +401,11 @@ inline Result solve_nlopt(Problem& problem, const Options& options = {}) noexcep
   result.solve_time = detail::seconds_since(start);
   return result;
 }
+
+namespace detail {
+/// Fills the nlopt slot of the back-end registry (solve.hpp) in every program that includes
+/// this header.
+inline const bool nlopt_registered = register_backend(Backend::nlopt, &solve_nlopt);
+}  // namespace detail
 
 }  // namespace excaplan::nlp

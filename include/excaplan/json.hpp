@@ -1,0 +1,6 @@
+#pragma once
+/// @file json.hpp
+/// @brief Machine and scenario files (component excaplan::json, nlohmann-json).
+
+#include "excaplan/io/machine_json.hpp"
+#include "excaplan/io/scenario_json.hpp"
