@@ -1,0 +1,2 @@
+// Compiled definitions of excaplan/global/dig_initial_guess.hpp (the excaplan::compiled library).
+#include "excaplan/global/dig_initial_guess.hxx"

@@ -1,0 +1,2 @@
+// Compiled definitions of excaplan/global/transfer_planner.hpp (the excaplan::compiled library).
+#include "excaplan/global/transfer_planner.hxx"
