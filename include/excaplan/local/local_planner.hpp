@@ -80,10 +80,12 @@ struct LocalPlannerOptions {
   /// @brief Wall-clock budget of one solve, s (0 = none); overrides solver.max_time.
   double max_time = 5e-3;
   /// @brief Budgets of a cold start (the first call, after reset(), a time jump or a failure):
-  ///        the multipliers start from zero then and need more outer iterations; it happens
-  ///        once per new reference, so it may take longer than a warm-started solve.
-  int cold_start_max_iterations = 60;
-  double cold_start_max_time = 15e-3;
+  ///        the multipliers start from zero then and need more outer iterations. It must end
+  ///        solved, not truncated, since every warm start inherits it (with force and flow
+  ///        limits binding from the first step it takes 150 iterations); it happens once per
+  ///        new reference, within one MPC period.
+  int cold_start_max_iterations = 200;
+  double cold_start_max_time = 20e-3;
   /// @brief A call up to this many steps after the previous one is warm-started by shifting;
   ///        a longer gap, or a call earlier than the previous, starts cold.
   int max_shift_steps = 5;
@@ -124,10 +126,18 @@ struct LocalPlan {
   FamilyViolation violation;
   /// @brief Strokes and flows of the measured x_0, which no plan can change.
   FamilyViolation initial_violation;
+  /// @brief The same measure of the solver's own plan, before the feasibility filter: what
+  ///        the AL-DDP reached by itself (`violation` is what the filter made of it).
+  FamilyViolation solver_violation;
   /// @brief Stages whose input the feasibility filter moved, and stages it found infeasible
   ///        (their least-violating input is kept).
   int filtered_stages = 0;
   int infeasible_stages = 0;
+  /// @brief Largest move of the filter, max_k |v_k - v_k^solver|_inf (m/s², rad/s²).
+  double filter_max_change = 0.0;
+
+  /// @brief The solver met its own convergence test (constraints within tolerance, KKT).
+  bool converged() const noexcept { return status == solver::Status::solved; }
 
   int horizon() const noexcept { return static_cast<int>(v.size()); }
   /// @brief max over the families of `violation`.
@@ -236,6 +246,8 @@ class LocalPlanner {
   void filter(const Vector8d& x0, LocalPlan& p) const noexcept;
 
   /// Exact violations of eq. (10) of the plan (see LocalPlan::violation).
+  /// The exact eq. (10) violations of the solver's own trajectory (before the filter).
+  FamilyViolation solver_violation() const noexcept;
   void report(LocalPlan& p) const noexcept;
 
   /// Fills plan_ with a plan that holds position q at rest.

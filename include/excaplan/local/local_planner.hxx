@@ -58,6 +58,8 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
   problem_.set_initial_state(x_measured);
   // Both option sets were validated by the constructor: set_options() cannot throw here.
   if (!warm) solver_.set_options(cold_options_);
+  // Penalties raised by a solve that stopped early are a transient's, not this problem's.
+  if (warm && plan_.status != solver::Status::solved) solver_.reset_penalties();
   const Solver::Result info = solver_.solve(x_measured);
   if (!warm) solver_.set_options(warm_options_);
 
@@ -69,6 +71,7 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
   p.cost = info.cost;
   p.warm_started = warm;
   p.shifted_steps = steps;
+  p.solver_violation = solver_violation();
   if (options_.feasibility_filter) {
     filter(x_measured, p);
   } else {
@@ -81,6 +84,7 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
       p.u[s] = problem_.feedback_linearization(p.states[s], p.v[s]);
     }
     p.filtered_stages = p.infeasible_stages = 0;
+    p.filter_max_change = 0.0;
   }
   if (!plan_finite(p)) {
     hold(x_measured.head<4>(), delta_hat_L, payload_mass);
@@ -154,12 +158,14 @@ EXCAPLAN_INLINE void LocalPlanner::filter(const Vector8d& x0, LocalPlan& p) cons
   Eigen::Vector4d h, v;
   double cost = 0.0;
   p.filtered_stages = p.infeasible_stages = 0;
+  p.filter_max_change = 0.0;
   for (int k = 0; k < n; ++k) {
     const auto s = static_cast<std::size_t>(k);
     const Eigen::Vector4d v_des = vs[s] + K[s] * (x - xs[s]);
     problem_.feedback_linearization_terms(x, M, h);
     const FeasibilityFilter::StageResult r = filter_.project(x, M, h, v_des, v);
     p.filtered_stages += r.changed ? 1 : 0;
+    if (r.changed) p.filter_max_change = std::max(p.filter_max_change, (v - v_des).cwiseAbs().maxCoeff());
     p.infeasible_stages += r.feasible ? 0 : 1;
     p.states[s] = x;
     p.v[s] = v;
@@ -171,6 +177,22 @@ EXCAPLAN_INLINE void LocalPlanner::filter(const Vector8d& x0, LocalPlan& p) cons
   }
   p.states[static_cast<std::size_t>(n)] = x;
   p.cost = cost + problem_.terminal_cost(x);
+}
+
+EXCAPLAN_INLINE FamilyViolation LocalPlanner::solver_violation() const noexcept {
+  const PhysicalConstraints& c = problem_.constraints();
+  const auto& xs = solver_.states();
+  const auto& vs = solver_.inputs();
+  FamilyViolation out;
+  const int n = options_.horizon;
+  for (int k = 0; k < n; ++k) {
+    const auto s = static_cast<std::size_t>(k);
+    c.report_stage(xs[s], problem_.feedback_linearization(xs[s], vs[s]), true, k > 0, out);
+  }
+  PhysicalConstraints::TerminalVector cN;
+  c.terminal_values(xs[static_cast<std::size_t>(n)], false, cN);
+  for (int i = 0; i < ConstraintIndex::terminal_count; ++i) out.include(ConstraintIndex::terminal_family(i), cN(i));
+  return out;
 }
 
 EXCAPLAN_INLINE void LocalPlanner::report(LocalPlan& p) const noexcept {

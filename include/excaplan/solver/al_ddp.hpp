@@ -21,8 +21,9 @@
 /// iteration style, one backward pass per update in the warm-started regime), when the
 /// predicted decrease becomes small, or after inner_iterations steps. mu grows only for
 /// constraints whose violation did not fall enough between two such updates, and relaxes
-/// toward its initial value at the start of every solve. The best iterate (least violation
-/// first, then cost) is always what solve() leaves behind and reports.
+/// toward its initial value at the start of every solve. The best iterate in the exact
+/// penalty merit J + nu max(0, violation - tol), nu = max(2 ||lambda||_1, |J(start)|), is
+/// what solve() leaves behind and reports unless it converged.
 ///
 /// The Problem concept (all members const noexcept; Eigen fixed-size types as in DdpTypes):
 /// @code
@@ -300,6 +301,9 @@ class AlDdp {
   /// @brief Forgets everything learned: zero inputs, states, gains and multipliers, initial
   ///        penalties, stored Jacobians.
   void reset() noexcept;
+  /// @brief Sets every penalty back to initial_penalty, keeping the multipliers: after a solve
+  ///        that stopped early, penalties pushed up by its transient must not stiffen the next.
+  void reset_penalties() noexcept;
   /// @brief Forgets the constraint Jacobians kept by the inexact-Jacobian mode
   ///        (AlDdpOptions::jacobian_reuse_tolerance): the next backward pass evaluates all.
   void invalidate_jacobians() noexcept { std::fill(jac_valid_.begin(), jac_valid_.end(), 0); }
@@ -376,6 +380,9 @@ class AlDdp {
   bool time_up() const noexcept { return has_deadline_ && Clock::now() >= deadline_; }
 
   bool inputs_finite() const noexcept;
+
+  /// Weight of the violation in the merit that picks the best iterate (detail::better_iterate).
+  double violation_weight() const noexcept;
 
   /// Penalties of inactive constraints (lambda = 0) relax toward initial_penalty: a penalty
   /// raised during a transient is only a wall for the steps once its constraint let go, and
@@ -528,7 +535,7 @@ class AlDdp {
   double cost_ = 0.0, merit_ = 0.0, violation_ = 0.0;
   double trial_cost_ = 0.0, trial_merit_ = 0.0, trial_violation_ = 0.0, trial_residual_ = 0.0;
   double residual_ = 0.0;  // max PHR residual |max(c, -lambda/mu)| of the current iterate
-  double best_cost_ = 0.0, best_violation_ = 0.0;
+  double best_cost_ = 0.0, best_violation_ = 0.0, initial_cost_ = 0.0;
   double reg_ = 0.0, dv1_ = 0.0, dv2_ = 0.0, max_feedforward_ = 0.0;
   double bp_regularization_ = 0.0;  // largest regularisation the last backward pass used
   bool has_deadline_ = false;

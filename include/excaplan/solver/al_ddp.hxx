@@ -25,13 +25,16 @@ inline double phr_residual(double c, double lambda, double mu) noexcept {
   return c >= 0.0 ? c : std::min(-c, lambda / mu);
 }
 
-/// @brief Is `candidate` better than `incumbent`: least violation first (violations below the
-///        tolerance count as equal), then least cost.
-inline bool better_iterate(double viol, double cost, double best_viol, double best_cost,
-                           double tol) noexcept {
-  const double a = std::max(viol, tol), b = std::max(best_viol, tol);
+/// @brief Is `candidate` better than `incumbent` in the exact penalty merit
+///        J + weight * max(0, v - tol) (v the largest violation; within the tolerance counts
+///        as feasible). With weight > ||lambda*||_1 this merit is exact: its minimiser is the
+///        constrained optimum, so it trades violation against cost the way the problem does.
+inline bool better_iterate(double viol, double cost, double best_viol, double best_cost, double tol,
+                           double weight) noexcept {
+  const double a = cost + weight * std::max(0.0, viol - tol);
+  const double b = best_cost + weight * std::max(0.0, best_viol - tol);
   if (a != b) return a < b;
-  return cost < best_cost;
+  return viol < best_viol;
 }
 
 /// @brief Inverse of the symmetric n x n matrix `a` through its Cholesky factor; false (and
@@ -173,6 +176,9 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
   }
   accept_trial();
   store_best();
+  // Price of violation in the choice of the best iterate: at least the cost of the start, so
+  // that the choice does not depend on how the cost is scaled.
+  initial_cost_ = std::abs(cost_);
   for (auto& v : prev_violation_) v.setConstant(std::numeric_limits<double>::infinity());
   prev_violationN_.setConstant(std::numeric_limits<double>::infinity());
 
@@ -198,7 +204,9 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
     ++iterations;
     ++outer.inner;
     const double expected = -(dv1_ + dv2_);
-    const double scale = 1.0 + std::abs(merit_);
+    // Relative to the merit itself: the test does not change when the cost is scaled. At a merit
+    // near zero the feed-forward test (in the units of u) decides.
+    const double scale = std::abs(merit_);
     const auto stationary = [&](double decrease, double feedforward) {
       return decrease <= options_.cost_tolerance * scale ||
              feedforward <= options_.gradient_tolerance;
@@ -228,7 +236,8 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
     const LineSearch ls = line_search();
     if (ls.accepted) {
       accept_trial();
-      if (detail::better_iterate(violation_, cost_, best_violation_, best_cost_, tol)) store_best();
+      if (detail::better_iterate(violation_, cost_, best_violation_, best_cost_, tol, violation_weight()))
+        store_best();
       reg_ /= options_.regularization_growth;
       if (reg_ < options_.regularization_min) reg_ = 0.0;
     }
@@ -279,6 +288,23 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
   info.solve_time = seconds_since(t_start);
   info_ = info;
   return info;
+}
+
+template <class Problem>
+auto AlDdp<Problem>::violation_weight() const noexcept -> double {
+  // 2 ||lambda||_1 (the exact-penalty threshold with the current multipliers), and never less
+  // than the cost of the start.
+  double sum = 0.0;
+  if constexpr (nc > 0)
+    for (const Vc& l : lambda_) sum += l.sum();
+  if constexpr (nct > 0) sum += lambdaN_.sum();
+  return std::max({2.0 * sum, initial_cost_, std::numeric_limits<double>::min()});
+}
+
+template <class Problem>
+auto AlDdp<Problem>::reset_penalties() noexcept -> void {
+  for (auto& m : mu_) m.setConstant(options_.initial_penalty);
+  muN_.setConstant(options_.initial_penalty);
 }
 
 template <class Problem>

@@ -29,7 +29,7 @@ struct AlDdpOptions {
   /// @brief Feasible when every constraint value c <= constraint_tolerance (absolute, on c).
   double constraint_tolerance = 1e-4;
   /// @brief Inner loop stationary when the predicted merit decrease of a full step is below
-  ///        cost_tolerance * (1 + |merit|).
+  ///        cost_tolerance * |merit| (relative, so scaling the cost changes nothing).
   double cost_tolerance = 1e-9;
   /// @brief Looser relative tolerance of the same test used while the multipliers are not yet
   ///        converged (constraint residual above constraint_tolerance): multiplier updates
