@@ -44,6 +44,9 @@ using SolveFunction = Result (*)(Problem& problem, const Options& options) noexc
 ///        own; a program may install its own solver in a slot). Returns true.
 bool register_backend(Backend backend, SolveFunction solve) noexcept;
 
+/// @brief The back end installed in that slot (nullptr if none).
+SolveFunction installed_backend(Backend backend) noexcept;
+
 /// @brief True if a back end is installed in that slot.
 bool is_available(Backend backend) noexcept;
 

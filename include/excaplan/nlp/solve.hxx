@@ -39,6 +39,8 @@ EXCAPLAN_INLINE bool register_backend(Backend backend, SolveFunction solve) noex
   return true;
 }
 
+EXCAPLAN_INLINE SolveFunction installed_backend(Backend backend) noexcept { return detail::backend_slot(backend); }
+
 EXCAPLAN_INLINE bool is_available(Backend backend) noexcept { return detail::backend_slot(backend) != nullptr; }
 
 EXCAPLAN_INLINE Result solve(Problem& problem, Backend backend, const Options& options) noexcept {
