@@ -4,6 +4,7 @@
 //
 // Keys: q_theta, q_L, tip ([x, z, theta] in F_C), J_theta, M_theta, C_theta, G_theta, M_L, h_L
 // (h_L at qdot_L = J_theta qdot_theta). Matrices are lists of rows.
+#include "excaplan/io/json.hpp"
 #include "excaplan/io/machine_json.hpp"
 #include "excaplan/model/model.hpp"
 

@@ -12,6 +12,7 @@
 // 2 bad arguments or scenario (one line on stderr).
 #include "cli_support.hpp"
 #include "excaplan/global/global_planner.hpp"
+#include "excaplan/io/json.hpp"
 #include "excaplan/io/scenario_json.hpp"
 #include "excaplan/nlp/solve.hpp"
 

@@ -17,6 +17,7 @@
 // Exit status: 0 done, 1 a plan or the loop failed (files still written), 2 bad arguments.
 #include "cli_support.hpp"
 #include "excaplan/global/global_planner.hpp"
+#include "excaplan/io/json.hpp"
 #include "excaplan/io/scenario_json.hpp"
 #include "excaplan/sim/excavation.hpp"
 

@@ -1,3 +1,4 @@
+#include "excaplan/io/json_value.hpp"
 #include "excaplan/io/machine_json.hpp"
 #include "excaplan/model/model.hpp"
 

@@ -1,6 +1,7 @@
 // Scenario files (SPEC §9): the shipped files load with SPEC §8's numbers; unknown keys, bad
 // values, a target above the surface, an unreachable dump pose and malformed polynomials are
 // errors that name the problem.
+#include "excaplan/io/json_value.hpp"
 #include "excaplan/io/scenario_json.hpp"
 
 #include <catch2/catch.hpp>

@@ -22,9 +22,7 @@
 #include "excaplan/control/reference_interpolator.hpp"
 #include "excaplan/model/model.hpp"
 
-#include <algorithm>
 #include <array>
-#include <cmath>
 #include <ostream>
 
 namespace excaplan {
@@ -71,15 +69,7 @@ class FeedbackLinearizingPid {
 
   /// @param model must outlive the controller
   /// @throws excaplan::invalid_argument for negative or non-finite gains or limits.
-  explicit FeedbackLinearizingPid(const Model& model, const Options& options = Options{})
-      : model_(&model), options_(options) {
-    const Options& o = options_;
-    const bool ok = detail::all_finite(o.kp) && detail::all_finite(o.kd) && detail::all_finite(o.ki) &&
-                    detail::all_finite(o.integral_limit) && (o.kp.array() >= 0.0).all() &&
-                    (o.kd.array() >= 0.0).all() && (o.ki.array() >= 0.0).all() &&
-                    (o.integral_limit.array() >= 0.0).all();
-    if (!ok) detail::raise("FeedbackLinearizingPid: gains and integral_limit must be finite and non-negative");
-  }
+  explicit FeedbackLinearizingPid(const Model& model, const Options& options = Options{});
 
   /// @brief Zeroes the integral and the held command.
   void reset() noexcept {
@@ -91,46 +81,7 @@ class FeedbackLinearizingPid {
   ///        Delta_hat (joint space; zero without an observer), over a control period dt.
   /// @param payload_mass the payload the controller's model assumes (nominal: 0)
   ControlOutput compute(const Eigen::Vector4d& q, const Eigen::Vector4d& qdot, const JointReference& ref,
-                        const Eigen::Vector4d& disturbance_estimate, double dt, double payload_mass = 0.0) noexcept {
-    if (!detail::all_finite(q) || !detail::all_finite(qdot) || !detail::all_finite(ref.q) ||
-        !detail::all_finite(ref.qdot) || !detail::all_finite(ref.qddot) || !detail::all_finite(disturbance_estimate) ||
-        !(std::isfinite(dt) && dt >= 0.0) || !std::isfinite(payload_mass)) {
-      last_.status = ControlStatus::not_finite;
-      return last_;
-    }
-    const Options& o = options_;
-    ControlOutput out;
-    out.error = ref.q - q;
-    const Eigen::Vector4d edot = ref.qdot - qdot;
-    const MassMatrixDerivatives<double> d = model_->joint_dynamics().mass_matrix_derivatives(q, payload_mass);
-    const Eigen::Vector4d h = JointDynamics::nonlinear_effects_from(d, qdot);
-    const Eigen::Vector4d J = model_->linkage().evaluate_angles(q).dL_dtheta;
-    const Eigen::Vector4d base = ref.qddot + o.kd.cwiseProduct(edot) + o.kp.cwiseProduct(out.error);
-
-    // Tentative integral, clamped to |K_I ∫e| ≤ limit.
-    Eigen::Vector4d integral = integral_ + dt * out.error;
-    clamp_integral(integral);
-    Eigen::Vector4d u = command(d.M, h, J, disturbance_estimate, base + o.ki.cwiseProduct(integral));
-    const Limits& lim = model_->limits();
-    bool frozen = false;
-    for (int j = 0; j < 4; ++j) {
-      const double push = (integral(j) - integral_(j)) * (J(j) > 0.0 ? 1.0 : -1.0);  // sign of du_j
-      if ((u(j) > lim.force_max(j) && push > 0.0) || (u(j) < lim.force_min(j) && push < 0.0)) {
-        integral(j) = integral_(j);
-        frozen = true;
-      }
-    }
-    if (frozen) u = command(d.M, h, J, disturbance_estimate, base + o.ki.cwiseProduct(integral));
-    integral_ = integral;
-    out.u_pid = base + o.ki.cwiseProduct(integral);
-    for (int j = 0; j < 4; ++j) {
-      out.saturated_axes[size_t(j)] = u(j) > lim.force_max(j) || u(j) < lim.force_min(j);
-      out.saturated = out.saturated || out.saturated_axes[size_t(j)];
-    }
-    out.u = o.saturate ? Eigen::Vector4d(u.cwiseMax(lim.force_min).cwiseMin(lim.force_max)) : u;
-    last_ = out;
-    return out;
-  }
+                        const Eigen::Vector4d& disturbance_estimate, double dt, double payload_mass = 0.0) noexcept;
 
   /// @brief ∫ e dt per joint, rad·s.
   const Eigen::Vector4d& integral() const noexcept { return integral_; }
@@ -141,22 +92,9 @@ class FeedbackLinearizingPid {
  private:
   // u = J_theta^{-T} (h − Delta_hat + M u_PID), J_theta diagonal.
   static Eigen::Vector4d command(const Eigen::Matrix4d& M, const Eigen::Vector4d& h, const Eigen::Vector4d& J,
-                                 const Eigen::Vector4d& delta_hat, const Eigen::Vector4d& u_pid) noexcept {
-    Eigen::Vector4d tau = h - delta_hat;
-    tau.noalias() += M * u_pid;
-    return tau.cwiseQuotient(J);
-  }
+                                 const Eigen::Vector4d& delta_hat, const Eigen::Vector4d& u_pid) noexcept;
 
-  void clamp_integral(Eigen::Vector4d& integral) const noexcept {
-    for (int j = 0; j < 4; ++j) {
-      if (options_.ki(j) > 0.0) {
-        const double bound = options_.integral_limit(j) / options_.ki(j);
-        integral(j) = std::clamp(integral(j), -bound, bound);
-      } else {
-        integral(j) = 0.0;
-      }
-    }
-  }
+  void clamp_integral(Eigen::Vector4d& integral) const noexcept;
 
   const Model* model_;
   Options options_;
@@ -165,3 +103,7 @@ class FeedbackLinearizingPid {
 };
 
 }  // namespace excaplan
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/control/feedback_linearizing_pid.hxx"
+#endif

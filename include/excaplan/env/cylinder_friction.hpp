@@ -38,29 +38,13 @@ class CylinderFriction {
   using Options = CylinderFrictionOptions;
 
   /// @brief Friction of the default machine.
-  CylinderFriction() : CylinderFriction(Friction{}) {}
+  CylinderFriction();
 
   /// @brief Friction with the parameters of `Friction` (coulomb F_c, static F_s, Stribeck
   ///        velocity v_s, exponent n, viscous sigma_2, load coefficient mu_L).
   /// @throws excaplan::invalid_argument for negative or non-finite parameters, v_s ≤ 0, n ≤ 0 or
   ///         a smoothing velocity ≤ 0.
-  explicit CylinderFriction(const Friction& parameters, const Options& options = Options{})
-      : p_(parameters), options_(options) {
-    for (int j = 0; j < 4; ++j) {
-      const bool ok = std::isfinite(p_.coulomb(j)) && p_.coulomb(j) >= 0.0 &&
-                      std::isfinite(p_.static_force(j)) && p_.static_force(j) >= 0.0 &&
-                      std::isfinite(p_.stribeck_velocity(j)) && p_.stribeck_velocity(j) > 0.0 &&
-                      std::isfinite(p_.viscous(j)) && p_.viscous(j) >= 0.0;
-      if (!ok) detail::raise("CylinderFriction: friction parameters must be finite and non-negative, "
-                             "stribeck_velocity positive");
-      if (!(std::isfinite(options_.sign_smoothing(j)) && options_.sign_smoothing(j) > 0.0))
-        detail::raise("CylinderFriction: sign_smoothing must be finite and positive");
-    }
-    if (!(std::isfinite(p_.stribeck_exponent) && p_.stribeck_exponent > 0.0))
-      detail::raise("CylinderFriction: stribeck_exponent must be finite and positive");
-    if (!(std::isfinite(p_.load_coefficient) && p_.load_coefficient >= 0.0))
-      detail::raise("CylinderFriction: load_coefficient must be finite and non-negative");
-  }
+  explicit CylinderFriction(const Friction& parameters, const Options& options = Options{});
 
   /// @brief The friction law F_f(v) of coordinate j (same sign as v; SPEC §4).
   /// @param v cylinder velocity qdot_L,j (m/s; swing rad/s)
@@ -118,3 +102,7 @@ class CylinderFriction {
 };
 
 }  // namespace excaplan
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/env/cylinder_friction.hxx"
+#endif

@@ -28,7 +28,6 @@
 #include "excaplan/common.hpp"
 #include "excaplan/model/model.hpp"
 
-#include <cmath>
 #include <ostream>
 
 namespace excaplan {
@@ -65,67 +64,29 @@ class MomentumObserver {
 
   /// @param model must outlive the observer
   /// @throws excaplan::invalid_argument unless every gain is finite and positive.
-  explicit MomentumObserver(const Model& model, const Options& options = Options{})
-      : model_(&model), options_(options) {
-    for (int j = 0; j < 4; ++j)
-      if (!(std::isfinite(options_.gain(j)) && options_.gain(j) > 0.0))
-        detail::raise("MomentumObserver: gain K_E must be finite and positive");
-  }
+  explicit MomentumObserver(const Model& model, const Options& options = Options{});
 
   /// @brief Starts the observer at the sample (q0, qdot0): p(0) = M(q0) qdot0, Delta_hat = 0,
   ///        or `initial_estimate` (the integral is offset so that the estimate starts there).
   /// @throws excaplan::invalid_argument for non-finite input.
   void reset(const Eigen::Vector4d& q0, const Eigen::Vector4d& qdot0, double payload_mass = 0.0,
-             const Eigen::Vector4d& initial_estimate = Eigen::Vector4d::Zero()) {
-    if (!detail::all_finite(q0) || !detail::all_finite(qdot0) || !std::isfinite(payload_mass) ||
-        !detail::all_finite(initial_estimate))
-      detail::raise("MomentumObserver::reset: non-finite input");
-    sample(q0, qdot0, payload_mass, p0_, J_prev_, cg_prev_);
-    estimate_ = initial_estimate;
-    // Delta_hat = K (p − p0 − I) at the start: I = −K^{-1} Delta_hat_0.
-    integral_ = -initial_estimate.cwiseQuotient(options_.gain);
-    initialized_ = true;
-    status_ = ObserverStatus::ok;
-  }
+             const Eigen::Vector4d& initial_estimate = Eigen::Vector4d::Zero());
 
   /// @brief One observer step to the sample (q, qdot) at t_{k−1} + dt, with u the (saturated)
   ///        force applied over the interval (eq. 11, trapezoid/Tustin as in the file comment).
   /// @param payload_mass the payload the observer's model assumes (the nominal model: 0, or an
   ///        estimate); a wrong value shows up in Delta_hat.
   ObserverStatus update(const Eigen::Vector4d& q, const Eigen::Vector4d& qdot, const Eigen::Vector4d& u, double dt,
-                        double payload_mass = 0.0) noexcept {
-    if (!initialized_) return status_ = ObserverStatus::not_initialized;
-    if (!detail::all_finite(q) || !detail::all_finite(qdot) || !detail::all_finite(u) || !std::isfinite(payload_mass))
-      return status_ = ObserverStatus::not_finite;
-    if (!(std::isfinite(dt) && dt > 0.0)) return status_ = ObserverStatus::invalid_time_step;
-    Eigen::Vector4d p, J, cg;
-    sample(q, qdot, payload_mass, p, J, cg);
-    const Eigen::Vector4d b_prev = J_prev_.cwiseProduct(u) + cg_prev_;
-    const Eigen::Vector4d b_now = J.cwiseProduct(u) + cg;
-    const Eigen::Vector4d I_known = integral_ + (0.5 * dt) * (b_prev + b_now);
-    const Eigen::Vector4d& K = options_.gain;
-    const Eigen::Vector4d rhs = K.cwiseProduct(p - p0_ - I_known - (0.5 * dt) * estimate_);
-    const Eigen::Vector4d next = rhs.cwiseQuotient((Eigen::Vector4d::Ones() + (0.5 * dt) * K));
-    if (!detail::all_finite(next)) return status_ = ObserverStatus::not_finite;
-    integral_ = I_known + (0.5 * dt) * (estimate_ + next);
-    estimate_ = next;
-    J_prev_ = J;
-    cg_prev_ = cg;
-    return status_ = ObserverStatus::ok;
-  }
+                        double payload_mass = 0.0) noexcept;
 
   /// @brief Delta_hat in joint space.
   const Eigen::Vector4d& estimate() const noexcept { return estimate_; }
 
   /// @brief Delta_L_hat = J_L^T Delta_hat with J_L = diag(dtheta/dL) at q_L (eq. 3).
-  Eigen::Vector4d estimate_cylinder(const Eigen::Vector4d& q_L) const noexcept {
-    return model_->linkage().evaluate_lengths(q_L).dtheta_dL().cwiseProduct(estimate_);
-  }
+  Eigen::Vector4d estimate_cylinder(const Eigen::Vector4d& q_L) const noexcept;
 
   /// @brief Delta_L_hat at the joint angles q_theta (same as estimate_cylinder(g_theta(q_theta))).
-  Eigen::Vector4d estimate_cylinder_at_angles(const Eigen::Vector4d& q_theta) const noexcept {
-    return model_->linkage().evaluate_angles(q_theta).dtheta_dL().cwiseProduct(estimate_);
-  }
+  Eigen::Vector4d estimate_cylinder_at_angles(const Eigen::Vector4d& q_theta) const noexcept;
 
   ObserverStatus status() const noexcept { return status_; }
   bool initialized() const noexcept { return initialized_; }
@@ -135,13 +96,7 @@ class MomentumObserver {
   // At one sample: the momentum p = M qdot, the diagonal of J_theta and C^T qdot − G, so that
   // the known part of pdot is b = J_theta^T u + C^T qdot − G.
   void sample(const Eigen::Vector4d& q, const Eigen::Vector4d& qdot, double payload_mass, Eigen::Vector4d& p,
-              Eigen::Vector4d& J, Eigen::Vector4d& cg) const noexcept {
-    const JointSpaceTerms<double> t = model_->joint_dynamics().terms(q, qdot, payload_mass);
-    J = model_->linkage().evaluate_angles(q).dL_dtheta;
-    p.noalias() = t.M * qdot;
-    cg.noalias() = t.C.transpose() * qdot;
-    cg -= t.G;
-  }
+              Eigen::Vector4d& J, Eigen::Vector4d& cg) const noexcept;
 
   const Model* model_;
   Options options_;
@@ -155,3 +110,7 @@ class MomentumObserver {
 };
 
 }  // namespace excaplan
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/estimation/momentum_observer.hxx"
+#endif

@@ -1,193 +1,24 @@
 #pragma once
 /// @file machine_json.hpp
 /// @brief Machine parameters from and to the JSON form of `data/hx300l_class.json`
-///        (component excaplan::json).
+///        (component excaplan::json): file paths in, MachineParameters out. The overloads on
+///        parsed JSON (machine_from_json, machine_to_json) are declared in json_value.hpp,
+///        which is the header that brings in nlohmann/json.hpp.
 
-#include "excaplan/io/json.hpp"
 #include "excaplan/model/machine_parameters.hpp"
 
-#include <fstream>
 #include <string>
 
 namespace excaplan::io {
 
-namespace detail {
-
-inline RigidBody read_body(const JsonReader& r, const char* com_key) {
-  r.only({"mass", com_key, "inertia_about_com"});
-  RigidBody b;
-  b.mass = r.number("mass");
-  b.com = r.fixed<3>(com_key);
-  b.inertia_about_com = r.fixed<3>("inertia_about_com");
-  return b;
-}
-
-inline Json write_body(const RigidBody& b, const char* com_key) {
-  return Json{{"mass", b.mass}, {com_key, to_json_array(b.com)}, {"inertia_about_com", to_json_array(b.inertia_about_com)}};
-}
-
-}  // namespace detail
-
-/// Reads a machine from parsed JSON and validates it.
-/// @throws excaplan::invalid_argument naming the missing, mistyped, unknown or impossible key.
-inline MachineParameters machine_from_json(const Json& j) {
-  MachineParameters m;
-  const JsonReader top(j, "");
-  top.only({"name", "description", "gravity", "geometry", "inertia", "payload", "limits", "bucket_capacity",
-            "friction", "soil"});
-  m.name = top.string("name");
-  m.description = top.has("description") ? top.string("description") : std::string();
-  m.gravity = top.number("gravity");
-
-  const JsonReader g = top.object("geometry");
-  g.only({"boom_foot_in_cabin", "boom_length", "arm_length", "bucket_length", "boom_cylinder_base_in_cabin",
-          "boom_cylinder_rod_in_boom", "arm_cylinder_base_in_boom", "arm_cylinder_rod_in_arm",
-          "bucket_cylinder_base_in_arm", "guide_link_pivot_in_arm", "guide_link_length", "h_link_length",
-          "h_link_pin_in_bucket", "bucket_heel_in_bucket", "bucket_width"});
-  Geometry& ge = m.geometry;
-  ge.boom_foot_in_cabin = g.fixed<2>("boom_foot_in_cabin");
-  ge.boom_length = g.number("boom_length");
-  ge.arm_length = g.number("arm_length");
-  ge.bucket_length = g.number("bucket_length");
-  ge.boom_cylinder_base_in_cabin = g.fixed<2>("boom_cylinder_base_in_cabin");
-  ge.boom_cylinder_rod_in_boom = g.fixed<2>("boom_cylinder_rod_in_boom");
-  ge.arm_cylinder_base_in_boom = g.fixed<2>("arm_cylinder_base_in_boom");
-  ge.arm_cylinder_rod_in_arm = g.fixed<2>("arm_cylinder_rod_in_arm");
-  ge.bucket_cylinder_base_in_arm = g.fixed<2>("bucket_cylinder_base_in_arm");
-  ge.guide_link_pivot_in_arm = g.fixed<2>("guide_link_pivot_in_arm");
-  ge.guide_link_length = g.number("guide_link_length");
-  ge.h_link_length = g.number("h_link_length");
-  ge.h_link_pin_in_bucket = g.fixed<2>("h_link_pin_in_bucket");
-  ge.bucket_heel_in_bucket = g.fixed<2>("bucket_heel_in_bucket");
-  ge.bucket_width = g.number("bucket_width");
-
-  const JsonReader in = top.object("inertia");
-  in.only({"upper", "boom", "arm", "bucket"});
-  m.inertia.upper = detail::read_body(in.object("upper"), "com_in_cabin");
-  m.inertia.boom = detail::read_body(in.object("boom"), "com_in_boom");
-  m.inertia.arm = detail::read_body(in.object("arm"), "com_in_arm");
-  m.inertia.bucket = detail::read_body(in.object("bucket"), "com_in_bucket");
-
-  const JsonReader p = top.object("payload");
-  p.only({"soil_density", "com_in_bucket"});
-  m.payload.soil_density = p.number("soil_density");
-  m.payload.com_in_bucket = p.fixed<3>("com_in_bucket");
-
-  const JsonReader l = top.object("limits");
-  l.only({"cylinder_length_min", "cylinder_length_max", "swing_angle_min", "swing_angle_max", "force_min",
-          "force_max", "velocity_min", "velocity_max", "power_max", "pump_flow_max", "pump_area_extend",
-          "pump_area_retract"});
-  Limits& li = m.limits;
-  li.cylinder_length_min = l.fixed<3>("cylinder_length_min");
-  li.cylinder_length_max = l.fixed<3>("cylinder_length_max");
-  li.swing_angle_min = l.number("swing_angle_min");
-  li.swing_angle_max = l.number("swing_angle_max");
-  li.force_min = l.fixed<4>("force_min");
-  li.force_max = l.fixed<4>("force_max");
-  li.velocity_min = l.fixed<4>("velocity_min");
-  li.velocity_max = l.fixed<4>("velocity_max");
-  li.power_max = l.number("power_max");
-  li.pump_flow_max = l.fixed<2>("pump_flow_max");
-  li.pump_area_extend = l.matrix("pump_area_extend", 2, 4);
-  li.pump_area_retract = l.matrix("pump_area_retract", 2, 4);
-
-  const JsonReader c = top.object("bucket_capacity");
-  c.only({"volume_max", "theta_empty", "theta_full"});
-  m.bucket_capacity.volume_max = c.number("volume_max");
-  m.bucket_capacity.theta_empty = c.number("theta_empty");
-  m.bucket_capacity.theta_full = c.number("theta_full");
-
-  const JsonReader f = top.object("friction");
-  f.only({"coulomb", "static", "stribeck_velocity", "stribeck_exponent", "viscous", "load_coefficient"});
-  m.friction.coulomb = f.fixed<4>("coulomb");
-  m.friction.static_force = f.fixed<4>("static");
-  m.friction.stribeck_velocity = f.fixed<4>("stribeck_velocity");
-  m.friction.stribeck_exponent = f.number("stribeck_exponent");
-  m.friction.viscous = f.fixed<4>("viscous");
-  m.friction.load_coefficient = f.number("load_coefficient");
-
-  const JsonReader s = top.object("soil");
-  s.only({"density", "cohesion", "friction_angle", "tool_friction_angle", "adhesion", "surcharge_from_bucket_fill"});
-  m.soil.density = s.number("density");
-  m.soil.cohesion = s.number("cohesion");
-  m.soil.friction_angle = s.number("friction_angle");
-  m.soil.tool_friction_angle = s.number("tool_friction_angle");
-  m.soil.adhesion = s.number("adhesion");
-  m.soil.surcharge_from_bucket_fill = s.boolean("surcharge_from_bucket_fill");
-
-  validate(m);
-  return m;
-}
-
-/// The JSON form of a machine (the inverse of machine_from_json).
-inline Json machine_to_json(const MachineParameters& m) {
-  const Geometry& g = m.geometry;
-  const Limits& l = m.limits;
-  Json j;
-  j["name"] = m.name;
-  j["description"] = m.description;
-  j["gravity"] = m.gravity;
-  j["geometry"] = Json{{"boom_foot_in_cabin", to_json_array(g.boom_foot_in_cabin)},
-                       {"boom_length", g.boom_length},
-                       {"arm_length", g.arm_length},
-                       {"bucket_length", g.bucket_length},
-                       {"boom_cylinder_base_in_cabin", to_json_array(g.boom_cylinder_base_in_cabin)},
-                       {"boom_cylinder_rod_in_boom", to_json_array(g.boom_cylinder_rod_in_boom)},
-                       {"arm_cylinder_base_in_boom", to_json_array(g.arm_cylinder_base_in_boom)},
-                       {"arm_cylinder_rod_in_arm", to_json_array(g.arm_cylinder_rod_in_arm)},
-                       {"bucket_cylinder_base_in_arm", to_json_array(g.bucket_cylinder_base_in_arm)},
-                       {"guide_link_pivot_in_arm", to_json_array(g.guide_link_pivot_in_arm)},
-                       {"guide_link_length", g.guide_link_length},
-                       {"h_link_length", g.h_link_length},
-                       {"h_link_pin_in_bucket", to_json_array(g.h_link_pin_in_bucket)},
-                       {"bucket_heel_in_bucket", to_json_array(g.bucket_heel_in_bucket)},
-                       {"bucket_width", g.bucket_width}};
-  j["inertia"] = Json{{"upper", detail::write_body(m.inertia.upper, "com_in_cabin")},
-                      {"boom", detail::write_body(m.inertia.boom, "com_in_boom")},
-                      {"arm", detail::write_body(m.inertia.arm, "com_in_arm")},
-                      {"bucket", detail::write_body(m.inertia.bucket, "com_in_bucket")}};
-  j["payload"] = Json{{"soil_density", m.payload.soil_density}, {"com_in_bucket", to_json_array(m.payload.com_in_bucket)}};
-  j["limits"] = Json{{"cylinder_length_min", to_json_array(l.cylinder_length_min)},
-                     {"cylinder_length_max", to_json_array(l.cylinder_length_max)},
-                     {"swing_angle_min", l.swing_angle_min},
-                     {"swing_angle_max", l.swing_angle_max},
-                     {"force_min", to_json_array(l.force_min)},
-                     {"force_max", to_json_array(l.force_max)},
-                     {"velocity_min", to_json_array(l.velocity_min)},
-                     {"velocity_max", to_json_array(l.velocity_max)},
-                     {"power_max", l.power_max},
-                     {"pump_flow_max", to_json_array(l.pump_flow_max)},
-                     {"pump_area_extend", to_json_array(l.pump_area_extend)},
-                     {"pump_area_retract", to_json_array(l.pump_area_retract)}};
-  j["bucket_capacity"] = Json{{"volume_max", m.bucket_capacity.volume_max},
-                              {"theta_empty", m.bucket_capacity.theta_empty},
-                              {"theta_full", m.bucket_capacity.theta_full}};
-  j["friction"] = Json{{"coulomb", to_json_array(m.friction.coulomb)},
-                       {"static", to_json_array(m.friction.static_force)},
-                       {"stribeck_velocity", to_json_array(m.friction.stribeck_velocity)},
-                       {"stribeck_exponent", m.friction.stribeck_exponent},
-                       {"viscous", to_json_array(m.friction.viscous)},
-                       {"load_coefficient", m.friction.load_coefficient}};
-  j["soil"] = Json{{"density", m.soil.density},
-                   {"cohesion", m.soil.cohesion},
-                   {"friction_angle", m.soil.friction_angle},
-                   {"tool_friction_angle", m.soil.tool_friction_angle},
-                   {"adhesion", m.soil.adhesion},
-                   {"surcharge_from_bucket_fill", m.soil.surcharge_from_bucket_fill}};
-  return j;
-}
-
 /// Loads a machine file. The name `hx300l_class` (no such file needed) gives the default machine.
-inline MachineParameters load_machine(const std::string& path_or_name) {
-  if (path_or_name == "hx300l_class") return hx300l_class();
-  return machine_from_json(read_json_file(path_or_name));
-}
+MachineParameters load_machine(const std::string& path_or_name);
 
 /// Saves a machine in the JSON form (pretty-printed).
-inline void save_machine(const MachineParameters& m, const std::string& path) {
-  std::ofstream out(path);
-  if (!out) excaplan::detail::raise("cannot write '" + path + "'");
-  out << machine_to_json(m).dump(2) << '\n';
-}
+void save_machine(const MachineParameters& m, const std::string& path);
 
 }  // namespace excaplan::io
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/io/machine_json.hxx"
+#endif

@@ -26,8 +26,6 @@
 #include "excaplan/model/model.hpp"
 #include "excaplan/sim/plant.hpp"
 
-#include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <vector>
 
@@ -88,23 +86,9 @@ struct ClosedLoopStats {
   double saturation_fraction() const noexcept { return plant_steps ? double(saturated_steps) / plant_steps : 0.0; }
   double realtime_factor() const noexcept { return wall_time > 0.0 ? simulated_time / wall_time : 0.0; }
   /// @brief Quantile q in [0, 1] of the MPC solve times, ms.
-  double solve_ms_quantile(double q) const {
-    if (mpc_solve_ms.empty()) return 0.0;
-    std::vector<double> s = mpc_solve_ms;
-    std::sort(s.begin(), s.end());
-    const double pos = q * double(s.size() - 1);
-    const std::size_t i = std::size_t(pos);
-    const double f = pos - double(i);
-    return i + 1 < s.size() ? s[i] * (1.0 - f) + s[i + 1] * f : s.back();
-  }
-  double solve_ms_mean() const {
-    double sum = 0.0;
-    for (double v : mpc_solve_ms) sum += v;
-    return mpc_solve_ms.empty() ? 0.0 : sum / double(mpc_solve_ms.size());
-  }
-  double solve_ms_max() const {
-    return mpc_solve_ms.empty() ? 0.0 : *std::max_element(mpc_solve_ms.begin(), mpc_solve_ms.end());
-  }
+  double solve_ms_quantile(double q) const;
+  double solve_ms_mean() const;
+  double solve_ms_max() const;
 };
 
 /// @brief The closed loop of Fig. 2 around a plant the caller owns.
@@ -116,28 +100,11 @@ class ClosedLoop {
   /// @param plant the simulated machine (must outlive this); its current state is the start
   /// @param reference the global reference (must outlive this, or be replaced)
   /// @throws excaplan::invalid_argument for inconsistent options.
-  ClosedLoop(const Model& model, Plant& plant, const local::Reference& reference, const Options& options = Options{})
-      : model_(&model), plant_(&plant), reference_(&reference), options_(checked(options)),
-        planner_(model, reference, planner_options(options_)), observer_(model, options_.observer),
-        controller_(model, options_.controller), interpolator_(model.linkage(), options_.local.horizon + 1),
-        constraints_(model.limits()) {
-    knots_.resize(8, options_.local.horizon + 1);
-    inputs_.resize(4, options_.local.horizon);
-    restart(plant.time());
-  }
+  ClosedLoop(const Model& model, Plant& plant, const local::Reference& reference, const Options& options = Options{});
 
   /// @brief Starts the observer, controller and planner afresh at the plant's current state
   ///        (e.g. after the caller reset the plant for a new pass) with the plan clock at t.
-  void restart(double t) {
-    const Vector8d& x = plant_->measured_state();
-    observer_.reset(x.head<4>(), x.tail<4>());
-    controller_.reset();
-    planner_.reset();
-    interpolator_.clear();
-    t_ = t;
-    t_restart_ = t;
-    steps_ = 0;
-  }
+  void restart(double t);
 
   /// @brief Replaces the reference (the next pass's global plan).
   void set_reference(const local::Reference& reference) noexcept {
@@ -147,99 +114,7 @@ class ClosedLoop {
 
   /// @brief Runs until the plan clock reaches t_end; appends samples to `log` (if given) and
   ///        accumulates `stats`.
-  void run(double t_end, ClosedLoopStats& stats, std::vector<ClosedLoopSample>* log = nullptr) {
-    using Clock = std::chrono::steady_clock;
-    const auto wall_start = Clock::now();
-    const double t_begin = t_;
-    const int mpc_every = std::max(1, int(std::lround(options_.dt_mpc / options_.dt_plant)));
-    const int log_every = std::max(1, options_.log_every);
-    if (log) log->reserve(log->size() + std::size_t((t_end - t_) / options_.dt_plant / log_every) + 2);
-
-    while (t_ < t_end - 0.5 * options_.dt_plant) {
-      const Vector8d measured = plant_->measured_state();
-      const Eigen::Vector4d q = measured.head<4>(), qd = measured.tail<4>();
-      const LinkageState<double> ls = model_->linkage().evaluate_angles(q);
-      Vector8d x_L;
-      x_L << ls.q_L, ls.dL_dtheta.cwiseProduct(qd);
-      const Eigen::Vector4d dh = options_.use_observer ? observer_.estimate() : Eigen::Vector4d::Zero();
-
-      double solve_ms = -1.0;
-      if (steps_ % mpc_every == 0) {
-        const Eigen::Vector4d dh_L = ls.dtheta_dL().cwiseProduct(dh);  // Delta_hat_L = J_L^T Delta_hat
-        const local::LocalPlan& p = planner_.plan(t_, x_L, dh_L);
-        solve_ms = 1e3 * p.solve_time;
-        stats.mpc_solve_ms.push_back(solve_ms);
-        ++stats.mpc_calls;
-        if (p.status != solver::Status::solved) ++stats.mpc_not_solved;
-        if (!p.usable()) {
-          ++stats.mpc_unusable;  // keep tracking the previous plan
-        } else {
-          stats.max_violation.merge(p.violation);
-          for (int k = 0; k <= p.horizon(); ++k) knots_.col(k) = p.states[std::size_t(k)];
-          for (int k = 0; k < p.horizon(); ++k) inputs_.col(k) = p.v[std::size_t(k)];
-          interpolator_.set_plan(p.t0, p.dt, knots_, inputs_);
-        }
-      }
-
-      JointReference ref;
-      const ReferenceStatus rs = interpolator_.joint(t_, ref);
-      if (rs == ReferenceStatus::empty) {  // no plan yet: hold still
-        ref.q = q;
-        ref.qdot.setZero();
-        ref.qddot.setZero();
-      }
-      const ControlOutput c = controller_.compute(q, qd, ref, dh, options_.dt_plant);
-      const Vector8d x_true = plant_->state();
-      const PlantStepResult r = plant_->step(c.u, options_.dt_plant);
-      if (!r.ok()) ++stats.plant_failures;
-      const DisturbanceLog& truth = plant_->true_disturbance();
-      const Eigen::Vector4d d = nominal_disturbance(x_true, truth, r.u_applied);
-
-      const Vector8d& next = plant_->measured_state();
-      observer_.update(next.head<4>(), next.tail<4>(), r.u_applied, options_.dt_plant);
-
-      // Statistics against the global reference and the true disturbance.
-      const local::ReferencePoint g = reference_->evaluate(t_);
-      const Eigen::Vector3d tip_global = tip_position_base(model_->geometry(), model_->joint_angles(g.q));
-      const Eigen::Vector3d tip = tip_position_base(model_->geometry(), Eigen::Vector4d(x_true.head<4>()));
-      stats.tip_square_error_sum += (tip - tip_global).squaredNorm();
-      ++stats.tip_samples;
-      if (t_ - t_restart_ >= options_.observer_warmup) {
-        stats.observer_error_square_sum += (dh - d).squaredNorm();
-        stats.disturbance_square_sum += d.squaredNorm();
-      }
-      ++stats.plant_steps;
-      if (r.saturated) ++stats.saturated_steps;
-
-      if (log && steps_ % log_every == 0) {
-        ClosedLoopSample s;
-        s.t = t_;
-        s.q_theta = x_true.head<4>();
-        s.qdot_theta = x_true.tail<4>();
-        s.q_L = x_L.head<4>();
-        s.qdot_L = x_L.tail<4>();
-        s.u = r.u_applied;
-        s.d = d;
-        s.dh = dh;
-        s.q_L_global = g.q;
-        CylinderReference cref;
-        interpolator_.cylinder(t_, cref);
-        s.q_L_local = cref.q_L;
-        s.tip = tip;
-        s.tip_global = tip_global;
-        s.power = r.u_applied.dot(x_L.tail<4>());
-        s.flow = constraints_.flows(x_L.tail<4>());
-        s.payload_kg = truth.payload_mass;
-        s.mpc_solve_ms = solve_ms;
-        s.saturated = r.saturated;
-        log->push_back(s);
-      }
-      t_ += options_.dt_plant;
-      ++steps_;
-    }
-    stats.simulated_time += t_ - t_begin;
-    stats.wall_time += std::chrono::duration<double>(Clock::now() - wall_start).count();
-  }
+  void run(double t_end, ClosedLoopStats& stats, std::vector<ClosedLoopSample>* log = nullptr);
 
   double time() const noexcept { return t_; }
   const local::LocalPlanner& planner() const noexcept { return planner_; }
@@ -247,33 +122,13 @@ class ClosedLoop {
   const Options& options() const noexcept { return options_; }
 
  private:
-  static Options checked(const Options& o) {
-    if (!(std::isfinite(o.dt_plant) && o.dt_plant > 0.0)) detail::raise("ClosedLoop: dt_plant must be positive");
-    if (!(std::isfinite(o.dt_mpc) && o.dt_mpc >= o.dt_plant)) detail::raise("ClosedLoop: dt_mpc must be >= dt_plant");
-    const double ratio = o.dt_mpc / o.dt_plant;
-    if (std::abs(ratio - std::round(ratio)) > 1e-9 * ratio)
-      detail::raise("ClosedLoop: dt_mpc must be a whole multiple of dt_plant");
-    return o;
-  }
-  static local::LocalPlannerOptions planner_options(const Options& o) {
-    local::LocalPlannerOptions l = o.local;
-    l.dt = o.dt_mpc;
-    return l;
-  }
+  static Options checked(const Options& o);
+  static local::LocalPlannerOptions planner_options(const Options& o);
 
   /// Delta w.r.t. the payload-free model over the step just taken, from the true state at its
   /// start (file comment): the plant's Delta plus M_0 qddot + h_0 − (M_p qddot + h_p).
   Eigen::Vector4d nominal_disturbance(const Vector8d& x, const DisturbanceLog& truth,
-                                      const Eigen::Vector4d& u) const noexcept {
-    if (truth.payload_mass <= 0.0) return truth.total;
-    const Eigen::Vector4d q = x.head<4>(), qd = x.tail<4>();
-    const JointDynamics& dyn = model_->joint_dynamics();
-    const Eigen::Vector4d Jt_u = model_->linkage().evaluate_angles(q).dL_dtheta.cwiseProduct(u);
-    const MassMatrixDerivatives<double> dp = dyn.mass_matrix_derivatives(q, truth.payload_mass);
-    const Eigen::Vector4d qdd = dp.M.ldlt().solve(Jt_u + truth.total - JointDynamics::nonlinear_effects_from(dp, qd));
-    const MassMatrixDerivatives<double> d0 = dyn.mass_matrix_derivatives(q, 0.0);
-    return d0.M * qdd + JointDynamics::nonlinear_effects_from(d0, qd) - Jt_u;
-  }
+                                      const Eigen::Vector4d& u) const noexcept;
 
   const Model* model_;
   Plant* plant_;
@@ -291,3 +146,7 @@ class ClosedLoop {
 };
 
 }  // namespace excaplan
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/sim/closed_loop.hxx"
+#endif

@@ -1,0 +1,186 @@
+#pragma once
+/// @file scenario_json.hxx
+/// @brief Definitions of scenario_json.hpp and of scenario_from_json() of json_value.hpp
+///        (included by scenario_json.hpp in header-only mode; compiled by
+///        src/io/scenario_json.cpp into excaplan::compiled otherwise).
+#include "excaplan/io/scenario_json.hpp"
+
+#include "excaplan/env/terrain.hpp"
+#include "excaplan/io/json.hpp"
+#include "excaplan/io/json_value.hpp"
+#include "excaplan/io/machine_json.hpp"
+#include "excaplan/model/linkage.hpp"
+#include "excaplan/model/model.hpp"
+
+#include <cmath>
+#include <exception>
+#include <string>
+
+namespace excaplan::io {
+
+namespace detail {
+
+/// Strips the "excaplan: " prefix of a message, to nest it in another.
+EXCAPLAN_INLINE std::string bare_message(const std::exception& e) {
+  std::string m = e.what();
+  const std::string prefix = "excaplan: ";
+  if (m.compare(0, prefix.size(), prefix) == 0) m.erase(0, prefix.size());
+  return m;
+}
+
+EXCAPLAN_INLINE std::string parent_directory(const std::string& path) {
+  const std::size_t slash = path.find_last_of('/');
+  return slash == std::string::npos ? std::string() : path.substr(0, slash + 1);
+}
+
+EXCAPLAN_INLINE std::string file_stem(const std::string& path) {
+  const std::size_t slash = path.find_last_of('/');
+  std::string base = slash == std::string::npos ? path : path.substr(slash + 1);
+  const std::size_t dot = base.find_last_of('.');
+  return dot == std::string::npos || dot == 0 ? base : base.substr(0, dot);
+}
+
+EXCAPLAN_INLINE int positive_integer(const JsonReader& r, const std::string& key) {
+  const double v = r.number(key);
+  if (!(v >= 1.0 && v <= 1e9 && std::floor(v) == v))
+    excaplan::detail::raise("key '" + r.key_path(key) + "' must be a positive integer");
+  return int(v);
+}
+
+EXCAPLAN_INLINE Eigen::VectorXd coefficients(const JsonReader& r, const std::string& key) {
+  const Eigen::VectorXd c = r.vector(key);
+  if (c.size() == 0)
+    excaplan::detail::raise("key '" + r.key_path(key) + "' must list at least one coefficient (a0)");
+  if (c.size() > 21)
+    excaplan::detail::raise("key '" + r.key_path(key) + "' has more than 21 coefficients (degree > 20)");
+  return c;
+}
+
+EXCAPLAN_INLINE void apply_soil(const JsonReader& s, Soil& soil) {
+  s.only({"density", "cohesion", "friction_angle", "tool_friction_angle", "adhesion", "surcharge_from_bucket_fill"});
+  if (s.has("density")) soil.density = s.number("density");
+  if (s.has("cohesion")) soil.cohesion = s.number("cohesion");
+  if (s.has("friction_angle")) soil.friction_angle = s.number("friction_angle");
+  if (s.has("tool_friction_angle")) soil.tool_friction_angle = s.number("tool_friction_angle");
+  if (s.has("adhesion")) soil.adhesion = s.number("adhesion");
+  if (s.has("surcharge_from_bucket_fill")) soil.surcharge_from_bucket_fill = s.boolean("surcharge_from_bucket_fill");
+}
+
+EXCAPLAN_INLINE void apply_friction(const JsonReader& f, Friction& friction) {
+  f.only({"coulomb", "static", "stribeck_velocity", "stribeck_exponent", "viscous", "load_coefficient"});
+  if (f.has("coulomb")) friction.coulomb = f.fixed<4>("coulomb");
+  if (f.has("static")) friction.static_force = f.fixed<4>("static");
+  if (f.has("stribeck_velocity")) friction.stribeck_velocity = f.fixed<4>("stribeck_velocity");
+  if (f.has("stribeck_exponent")) friction.stribeck_exponent = f.number("stribeck_exponent");
+  if (f.has("viscous")) friction.viscous = f.fixed<4>("viscous");
+  if (f.has("load_coefficient")) friction.load_coefficient = f.number("load_coefficient");
+}
+
+EXCAPLAN_INLINE Scenario scenario_from_json_impl(const Json& j, const std::string& path) {
+  Scenario sc;
+  sc.path = path;
+  const JsonReader top(j, "");
+  top.only({"name", "description", "machine", "terrain", "swing_dig", "start_q_theta", "dump", "soil", "friction",
+            "passes", "sim"});
+  sc.name = top.has("name") ? top.string("name") : file_stem(path);
+  sc.description = top.has("description") ? top.string("description") : std::string();
+
+  // Machine: the built-in name or a file beside (or relative to) the scenario.
+  const std::string machine = top.string("machine");
+  if (machine == "hx300l_class") {
+    sc.machine_source = machine;
+    sc.machine = hx300l_class();
+  } else {
+    sc.machine_source = (!machine.empty() && machine[0] == '/') ? machine : parent_directory(path) + machine;
+    try {
+      sc.machine = load_machine(sc.machine_source);
+    } catch (const excaplan::invalid_argument& e) {
+      excaplan::detail::raise("key 'machine' (" + sc.machine_source + "): " + bare_message(e));
+    }
+  }
+  if (top.has("soil")) apply_soil(top.object("soil"), sc.machine.soil);
+  if (top.has("friction")) apply_friction(top.object("friction"), sc.machine.friction);
+  if (top.has("soil") || top.has("friction")) {
+    try {
+      validate(sc.machine);
+    } catch (const excaplan::invalid_argument& e) {
+      excaplan::detail::raise("keys 'soil'/'friction' override: " + bare_message(e));
+    }
+  }
+
+  const JsonReader t = top.object("terrain");
+  t.only({"surface", "target", "x_min", "x_max"});
+  const Eigen::VectorXd surface = coefficients(t, "surface");
+  const Eigen::VectorXd target = coefficients(t, "target");
+  const double x_min = t.number("x_min"), x_max = t.number("x_max");
+  try {
+    sc.task.terrain = Terrain(Polynomial(surface, "terrain.surface polynomial"),
+                              Polynomial(target, "terrain.target polynomial"), x_min, x_max);
+  } catch (const excaplan::invalid_argument& e) {
+    excaplan::detail::raise("key 'terrain': " + bare_message(e));
+  }
+
+  const Limits& lim = sc.machine.limits;
+  const auto check_swing = [&](double psi, const std::string& key) {
+    if (psi < lim.swing_angle_min || psi > lim.swing_angle_max)
+      excaplan::detail::raise("key '" + key + "' = " + std::to_string(psi) + " is outside the swing limits [" +
+                              std::to_string(lim.swing_angle_min) + ", " + std::to_string(lim.swing_angle_max) + "]");
+  };
+  sc.task.swing_dig = top.number("swing_dig");
+  check_swing(sc.task.swing_dig, "swing_dig");
+
+  // The geometry checks need the model (linkage and inverse kinematics).
+  const Model model(sc.machine);
+  sc.task.start_q_theta = top.fixed<4>("start_q_theta");
+  check_swing(sc.task.start_q_theta(0), "start_q_theta[0]");
+  const LinkageStatus start_status = model.linkage().check_angles(sc.task.start_q_theta);
+  if (start_status != LinkageStatus::ok)
+    excaplan::detail::raise(std::string("key 'start_q_theta' is ") + to_string(start_status) +
+                            ": a joint angle lies outside the range its cylinder stroke reaches");
+
+  const JsonReader d = top.object("dump");
+  d.only({"swing", "tip"});
+  sc.task.dump_swing = d.number("swing");
+  check_swing(sc.task.dump_swing, "dump.swing");
+  sc.task.dump_tip = d.fixed<3>("tip");
+  if (sc.task.dump_tip(2) > M_PI)
+    excaplan::detail::raise("key 'dump.tip' has theta = " + std::to_string(sc.task.dump_tip(2)) +
+                            " > pi: the loaded bucket would spill onto the wrist");
+  const InverseKinematicsResult ik = model.inverse_kinematics(sc.task.dump_tip, sc.task.dump_swing);
+  if (!ik.ok())
+    excaplan::detail::raise(std::string("key 'dump.tip' is ") + to_string(ik.status) +
+                            ": the machine cannot put its bucket tip at [" + std::to_string(sc.task.dump_tip(0)) + ", " +
+                            std::to_string(sc.task.dump_tip(1)) + ", " + std::to_string(sc.task.dump_tip(2)) + "]");
+
+  sc.passes = positive_integer(top, "passes");
+
+  const JsonReader s = top.object("sim");
+  s.only({"dt_plant", "dt_mpc", "horizon"});
+  sc.sim.dt_plant = s.number("dt_plant");
+  sc.sim.dt_mpc = s.number("dt_mpc");
+  sc.sim.horizon = positive_integer(s, "horizon");
+  if (!(sc.sim.dt_plant > 0.0)) excaplan::detail::raise("key 'sim.dt_plant' must be positive");
+  if (!(sc.sim.dt_mpc >= sc.sim.dt_plant))
+    excaplan::detail::raise("key 'sim.dt_mpc' must not be below 'sim.dt_plant'");
+  const double ratio = sc.sim.dt_mpc / sc.sim.dt_plant;
+  if (std::abs(ratio - std::round(ratio)) > 1e-6 * ratio)
+    excaplan::detail::raise("key 'sim.dt_mpc' must be an integer multiple of 'sim.dt_plant' (ratio " +
+                            std::to_string(ratio) + ")");
+  return sc;
+}
+
+}  // namespace detail
+
+EXCAPLAN_INLINE Scenario scenario_from_json(const Json& j, const std::string& path) {
+  try {
+    return detail::scenario_from_json_impl(j, path);
+  } catch (const excaplan::invalid_argument& e) {
+    excaplan::detail::raise("scenario '" + path + "': " + detail::bare_message(e));
+  }
+}
+
+EXCAPLAN_INLINE Scenario load_scenario(const std::string& path) {
+  return scenario_from_json(read_json_file(path), path);
+}
+
+}  // namespace excaplan::io

@@ -1,0 +1,85 @@
+#pragma once
+/// @file plant_options.hpp
+/// @brief Settings of the plant simulator (plant.hpp): the injected disturbance, the stroke end
+///        stops, the sensor noise and PlantOptions, which gathers them with the friction and
+///        soil settings.
+
+#include "excaplan/common.hpp"
+#include "excaplan/env/cylinder_friction.hpp"
+#include "excaplan/env/soil.hpp"
+#include "excaplan/model/machine_parameters.hpp"
+
+#include <functional>
+#include <limits>
+#include <optional>
+
+namespace excaplan {
+
+/// @brief An injected joint-space disturbance Delta_ext(t, q, qdot) for tests: the sum of a
+///        constant, a sinusoid, a load step (e.g. a buried rock) and an optional callback.
+struct ExternalDisturbance {
+  Eigen::Vector4d constant = Eigen::Vector4d::Zero();
+  /// amplitude · sin(2π t / period + phase), per joint
+  Eigen::Vector4d sine_amplitude = Eigen::Vector4d::Zero();
+  double sine_period = 1.0;  ///< s
+  Eigen::Vector4d sine_phase = Eigen::Vector4d::Zero();
+  /// step_value for t ∈ [step_time, step_time + step_duration)
+  Eigen::Vector4d step_value = Eigen::Vector4d::Zero();
+  double step_time = std::numeric_limits<double>::infinity();
+  double step_duration = std::numeric_limits<double>::infinity();
+  /// Optional Delta(t, q_theta, qdot_theta); must not throw (called from noexcept code).
+  std::function<Eigen::Vector4d(double, const Eigen::Vector4d&, const Eigen::Vector4d&)> callback;
+
+  /// @brief Delta_ext at time t and state (q, qdot).
+  Eigen::Vector4d evaluate(double t, const Eigen::Vector4d& q, const Eigen::Vector4d& qdot) const noexcept;
+};
+
+/// @brief Stroke end stops (see the file comment of plant.hpp).
+struct EndStopOptions {
+  bool enabled = true;
+  double stiffness = 1e8;      ///< k, N/m (swing N·m/rad)
+  double damping_ratio = 0.7;  ///< zeta; 0 makes the stop conservative
+  double onset = 1e-3;         ///< delta_s of the C¹ onset, m (swing rad)
+};
+
+/// @brief Gaussian noise added to the measured state (measured_state()).
+struct SensorNoise {
+  Eigen::Vector4d position_std = Eigen::Vector4d::Zero();  ///< rad
+  Eigen::Vector4d velocity_std = Eigen::Vector4d::Zero();  ///< rad/s
+  unsigned seed = 1;
+};
+
+/// @brief Settings of Plant. `PlantOptions::passive()` switches off everything dissipative.
+struct PlantOptions {
+  double dt = 1e-3;             ///< default step, s
+  bool friction = true;         ///< cylinder friction (SPEC §4)
+  bool soil = true;             ///< FEE soil force (SPEC §4)
+  bool payload = true;          ///< digging gathers soil into the bucket (its mass enters eq. 2)
+  bool terrain_cut = true;      ///< a finished dig lowers the surface the soil force sees
+  std::optional<Friction> friction_parameters;  ///< overrides the machine's friction data
+  std::optional<Soil> soil_parameters;          ///< overrides the machine's soil data
+  CylinderFrictionOptions friction_options;
+  SoilModelOptions soil_options;
+  EndStopOptions end_stop;
+  ExternalDisturbance external;
+  SensorNoise noise;
+  double terrain_spacing = 0.02;  ///< grid of the default flat terrain, m
+  /// Stiffness guard g (0 disables): friction and soil smoothing velocities are widened where
+  /// needed so that their slope at rest, divided by the effective mass it acts on, stays
+  /// ≤ g / dt (RK4's real-axis stability limit is 2.78 / dt).
+  double stiffness_guard = 1.0;
+
+  /// @brief No friction, soil, payload or cut; conservative end stops (for energy tests).
+  static PlantOptions passive() {
+    PlantOptions o;
+    o.friction = o.soil = o.payload = o.terrain_cut = false;
+    o.end_stop.damping_ratio = 0.0;
+    return o;
+  }
+};
+
+}  // namespace excaplan
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/sim/plant_options.hxx"
+#endif

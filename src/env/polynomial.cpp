@@ -1,0 +1,2 @@
+// polynomial.hpp, compiled once for excaplan::compiled.
+#include "excaplan/env/polynomial.hxx"

@@ -1,0 +1,2 @@
+// soil.hpp, compiled once for excaplan::compiled.
+#include "excaplan/env/soil.hxx"

@@ -1,0 +1,2 @@
+// terrain.hpp, compiled once for excaplan::compiled.
+#include "excaplan/env/terrain.hxx"

@@ -1,0 +1,2 @@
+// momentum_observer.hpp, compiled once for excaplan::compiled.
+#include "excaplan/estimation/momentum_observer.hxx"

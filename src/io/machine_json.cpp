@@ -1,0 +1,2 @@
+// machine_json.hpp, compiled once for excaplan::compiled.
+#include "excaplan/io/machine_json.hxx"

@@ -1,0 +1,2 @@
+// excavation.hpp, compiled once for excaplan::compiled.
+#include "excaplan/sim/excavation.hxx"

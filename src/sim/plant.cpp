@@ -1,0 +1,2 @@
+// plant.hpp, compiled once for excaplan::compiled.
+#include "excaplan/sim/plant.hxx"
