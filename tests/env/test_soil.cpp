@@ -5,6 +5,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <Eigen/LU>
+
 #include <limits>
 #include <random>
 
