@@ -65,33 +65,13 @@ struct MpcWeights {
 };
 
 /// @brief Exact zero-order-hold discretisation of the double integrator of eq. (13).
-inline void double_integrator(double dt, Eigen::Matrix<double, 8, 8>& A, Eigen::Matrix<double, 8, 4>& B) noexcept {
-  A.setIdentity();
-  A.template topRightCorner<4, 4>().diagonal().setConstant(dt);
-  B.setZero();
-  B.template topRows<4>().diagonal().setConstant(0.5 * dt * dt);
-  B.template bottomRows<4>().diagonal().setConstant(dt);
-}
+void double_integrator(double dt, Eigen::Matrix<double, 8, 8>& A, Eigen::Matrix<double, 8, 4>& B) noexcept;
 
 /// @brief Stabilising solution of the discrete algebraic Riccati equation
 ///        P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA, by fixed-point iteration (set-up time only).
 /// @throws excaplan::invalid_argument when it does not converge.
-inline Eigen::Matrix<double, 8, 8> riccati_cost_to_go(const Eigen::Matrix<double, 8, 8>& A,
-                                                       const Eigen::Matrix<double, 8, 4>& B,
-                                                       const Eigen::Matrix<double, 8, 8>& Q,
-                                                       const Eigen::Matrix4d& R) {
-  Eigen::Matrix<double, 8, 8> P = Q;
-  for (int it = 0; it < 100000; ++it) {
-    const Eigen::Matrix4d S = R + B.transpose() * P * B;
-    const Eigen::Matrix<double, 4, 8> K = S.ldlt().solve(B.transpose() * P * A);
-    Eigen::Matrix<double, 8, 8> next = Q + A.transpose() * P * (A - B * K);
-    next = 0.5 * (next + next.transpose()).eval();
-    const double change = (next - P).norm();
-    P = next;
-    if (change <= 1e-13 * P.norm()) return P;
-  }
-  excaplan::detail::raise("riccati_cost_to_go: no convergence");
-}
+Eigen::Matrix<double, 8, 8> riccati_cost_to_go(const Eigen::Matrix<double, 8, 8>& A, const Eigen::Matrix<double, 8, 4>& B,
+                                               const Eigen::Matrix<double, 8, 8>& Q, const Eigen::Matrix4d& R);
 
 /// @brief The AlDdp problem of eq. (14): double-integrator dynamics, quadratic tracking cost,
 ///        the 17 stage and 8 terminal constraints of eq. (10) through u = FL(x, v).

@@ -5,7 +5,34 @@
 
 #include "excaplan/local/mpc_problem.hpp"
 
+#include <Eigen/Cholesky>
+
 namespace excaplan::local {
+
+EXCAPLAN_INLINE void double_integrator(double dt, Eigen::Matrix<double, 8, 8>& A, Eigen::Matrix<double, 8, 4>& B) noexcept {
+  A.setIdentity();
+  A.template topRightCorner<4, 4>().diagonal().setConstant(dt);
+  B.setZero();
+  B.template topRows<4>().diagonal().setConstant(0.5 * dt * dt);
+  B.template bottomRows<4>().diagonal().setConstant(dt);
+}
+
+EXCAPLAN_INLINE Eigen::Matrix<double, 8, 8> riccati_cost_to_go(const Eigen::Matrix<double, 8, 8>& A,
+                                                       const Eigen::Matrix<double, 8, 4>& B,
+                                                       const Eigen::Matrix<double, 8, 8>& Q,
+                                                       const Eigen::Matrix4d& R) {
+  Eigen::Matrix<double, 8, 8> P = Q;
+  for (int it = 0; it < 100000; ++it) {
+    const Eigen::Matrix4d S = R + B.transpose() * P * B;
+    const Eigen::Matrix<double, 4, 8> K = S.ldlt().solve(B.transpose() * P * A);
+    Eigen::Matrix<double, 8, 8> next = Q + A.transpose() * P * (A - B * K);
+    next = 0.5 * (next + next.transpose()).eval();
+    const double change = (next - P).norm();
+    P = next;
+    if (change <= 1e-13 * P.norm()) return P;
+  }
+  excaplan::detail::raise("riccati_cost_to_go: no convergence");
+}
 
 EXCAPLAN_INLINE void FlMpcProblem::set_weights(const MpcWeights& w) {
   const auto positive = [](const Eigen::Vector4d& v) { return excaplan::detail::all_finite(v) && (v.array() > 0.0).all(); };
