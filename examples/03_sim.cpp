@@ -176,10 +176,23 @@ int main(int argc, char** argv) {
   summary["mpc_calls"] = stats.mpc_calls;
   summary["mpc_not_solved"] = stats.mpc_not_solved;
   summary["mpc_unusable"] = stats.mpc_unusable;
-  summary["max_violation"] = {{"force", stats.max_violation.force},
-                              {"power", stats.max_violation.power},
-                              {"stroke", stats.max_violation.stroke},
-                              {"flow", stats.max_violation.flow}};
+  const auto families = [](const local::FamilyViolation& v) {
+    return io::Json{{"force", v.force}, {"power", v.power}, {"stroke", v.stroke}, {"flow", v.flow}};
+  };
+  // The returned plans (after the feasibility filter), the solver's own plans before it, and
+  // what the plant was given and did.
+  summary["max_violation"] = families(stats.max_violation);
+  summary["max_solver_violation"] = families(stats.max_solver_violation);
+  summary["max_applied_violation"] = families(stats.max_applied_violation);
+  summary["mpc_converged_fraction"] = stats.converged_fraction();
+  summary["mpc_iterations"] = {{"median", stats.iterations_quantile(0.5)},
+                               {"p90", stats.iterations_quantile(0.9)},
+                               {"p99", stats.iterations_quantile(0.99)},
+                               {"max", stats.iterations_quantile(1.0)}};
+  summary["feasibility_filter"] = {{"plans_moved", stats.filtered_plans},
+                                   {"stages_moved", stats.filtered_stages},
+                                   {"stages_infeasible", stats.infeasible_stages},
+                                   {"max_change", stats.max_filter_change}};
   summary["applied_saturation_fraction"] = stats.saturation_fraction();
   summary["tip_rms_error_m"] = stats.tip_rms_error();
   summary["observer_rel_rms_error"] = stats.observer_rel_rms_error();

@@ -27,6 +27,8 @@
 #include "excaplan/sim/plant.hpp"
 
 #include <cmath>
+#include <limits>
+#include <string>
 #include <vector>
 
 namespace excaplan {
@@ -67,8 +69,24 @@ struct ClosedLoopSample {
 /// @brief Statistics of a run (issue 5's summary keys).
 struct ClosedLoopStats {
   std::vector<double> mpc_solve_ms;  ///< every local-plan solve
-  local::FamilyViolation max_violation;  ///< of the local plans (normalized, exact formulas)
+  std::vector<int> mpc_iterations;   ///< DDP iterations of every local-plan solve
+  /// Largest normalised violation (exact formulas of eq. (10)) of the returned local plans,
+  /// after the feasibility filter, and of the solver's own plans before it.
+  local::FamilyViolation max_violation;
+  local::FamilyViolation max_solver_violation;
+  /// Of what the plant was given: force and power of the applied input, strokes and pump
+  /// flows of the measured state, every plant step.
+  local::FamilyViolation max_applied_violation;
+  /// First plan-clock time a returned plan, or the applied input or state, exceeded 1e-3
+  /// (NaN: never).
+  double plan_exceeded_at = std::numeric_limits<double>::quiet_NaN();
+  double applied_exceeded_at = std::numeric_limits<double>::quiet_NaN();
   int mpc_calls = 0, mpc_not_solved = 0;
+  /// Plans the filter moved, stages it moved, stages with no feasible input (a load beyond
+  /// what the cylinders can hold, or a start outside the limits), its largest move.
+  int filtered_plans = 0;
+  long filtered_stages = 0, infeasible_stages = 0;
+  double max_filter_change = 0.0;
   /// Local plans the loop could not use (invalid input or a numerical failure): the controller
   /// then kept tracking the previous plan.
   int mpc_unusable = 0;
@@ -85,6 +103,16 @@ struct ClosedLoopStats {
   }
   double saturation_fraction() const noexcept { return plant_steps ? double(saturated_steps) / plant_steps : 0.0; }
   double realtime_factor() const noexcept { return wall_time > 0.0 ? simulated_time / wall_time : 0.0; }
+  /// @brief Fraction of the local-plan solves that met the solver's own convergence test.
+  double converged_fraction() const noexcept {
+    return mpc_calls ? double(mpc_calls - mpc_not_solved) / mpc_calls : 0.0;
+  }
+  /// @brief Quantile q in [0, 1] of the iterations per solve.
+  double iterations_quantile(double q) const;
+  /// @brief Empty when every returned plan and everything applied stayed within `tolerance`
+  ///        (normalised); otherwise one sentence naming what was exceeded, when and, where the
+  ///        loop can tell, why.
+  std::string limit_report(double tolerance = 1e-3) const;
   /// @brief Quantile q in [0, 1] of the MPC solve times, ms.
   double solve_ms_quantile(double q) const;
   double solve_ms_mean() const;
@@ -95,6 +123,8 @@ struct ClosedLoopStats {
 class ClosedLoop {
  public:
   using Options = ClosedLoopOptions;
+  /// Normalised violation beyond which a plan or the applied input counts as exceeding a limit.
+  static constexpr double kLimitTolerance = 1e-3;
 
   /// @param model the nominal model of planner, controller and observer (must outlive this)
   /// @param plant the simulated machine (must outlive this); its current state is the start

@@ -5,6 +5,9 @@
 #include "excaplan/sim/closed_loop.hpp"
 
 #include <algorithm>
+#include <cstdio>
+
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <vector>
@@ -19,6 +22,53 @@ EXCAPLAN_INLINE double ClosedLoopStats::solve_ms_quantile(double q) const {
   const std::size_t i = std::size_t(pos);
   const double f = pos - double(i);
   return i + 1 < s.size() ? s[i] * (1.0 - f) + s[i + 1] * f : s.back();
+}
+
+EXCAPLAN_INLINE double ClosedLoopStats::iterations_quantile(double q) const {
+  if (mpc_iterations.empty()) return 0.0;
+  std::vector<int> s = mpc_iterations;
+  const auto k = static_cast<std::size_t>(std::clamp(q, 0.0, 1.0) * double(s.size() - 1) + 0.5);
+  std::nth_element(s.begin(), s.begin() + static_cast<std::ptrdiff_t>(k), s.end());
+  return s[k];
+}
+
+EXCAPLAN_INLINE std::string ClosedLoopStats::limit_report(double tolerance) const {
+  const auto worst = [](const local::FamilyViolation& v, std::string& family) {
+    double w = -1.0;
+    for (int f = 0; f < local::kConstraintFamilies; ++f) {
+      const auto fam = static_cast<local::ConstraintFamily>(f);
+      if (v[fam] > w) {
+        w = v[fam];
+        family = local::to_string(fam);
+      }
+    }
+    return w;
+  };
+  const auto percent = [](double v) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.2f %%", 100.0 * v);
+    return std::string(buf);
+  };
+  const auto time = [](double t) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.3f s", t);
+    return std::string(buf);
+  };
+  std::string out, family;
+  const double plan = worst(max_violation, family);
+  if (plan > tolerance)
+    out += "local plans exceeded " + family + " by " + percent(plan) + " (first at t = " + time(plan_exceeded_at) + ")";
+  const double applied = worst(max_applied_violation, family);
+  if (applied > tolerance) {
+    if (!out.empty()) out += "; ";
+    out += "the applied input and state exceeded " + family + " by " + percent(applied) + " (first at t = " +
+           time(applied_exceeded_at) + ")";
+  }
+  if (!out.empty() && infeasible_stages > 0)
+    out += "; " + std::to_string(infeasible_stages) +
+           " plan stages had no input within the limits (a load beyond what the cylinders can hold, or a start "
+           "outside the limits)";
+  return out;
 }
 
 EXCAPLAN_INLINE double ClosedLoopStats::solve_ms_mean() const {
@@ -76,11 +126,18 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
       solve_ms = 1e3 * p.solve_time;
       stats.mpc_solve_ms.push_back(solve_ms);
       ++stats.mpc_calls;
+      stats.mpc_iterations.push_back(p.iterations);
       if (p.status != solver::Status::solved) ++stats.mpc_not_solved;
       if (!p.usable()) {
         ++stats.mpc_unusable;  // keep tracking the previous plan
       } else {
         stats.max_violation.merge(p.violation);
+        stats.max_solver_violation.merge(p.solver_violation);
+        if (p.violation.max() > kLimitTolerance && std::isnan(stats.plan_exceeded_at)) stats.plan_exceeded_at = t_;
+        if (p.filtered_stages > 0) ++stats.filtered_plans;
+        stats.filtered_stages += p.filtered_stages;
+        stats.infeasible_stages += p.infeasible_stages;
+        stats.max_filter_change = std::max(stats.max_filter_change, p.filter_max_change);
         for (int k = 0; k <= p.horizon(); ++k) knots_.col(k) = p.states[std::size_t(k)];
         for (int k = 0; k < p.horizon(); ++k) inputs_.col(k) = p.v[std::size_t(k)];
         interpolator_.set_plan(p.t0, p.dt, knots_, inputs_);
@@ -97,6 +154,12 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
     const ControlOutput c = controller_.compute(q, qd, ref, dh, options_.dt_plant);
     const Vector8d x_true = plant_->state();
     const PlantStepResult r = plant_->step(c.u, options_.dt_plant);
+    {
+      local::FamilyViolation applied;
+      constraints_.report_stage(x_L, r.u_applied, true, true, applied);
+      stats.max_applied_violation.merge(applied);
+      if (applied.max() > kLimitTolerance && std::isnan(stats.applied_exceeded_at)) stats.applied_exceeded_at = t_;
+    }
     if (!r.ok()) ++stats.plant_failures;
     const DisturbanceLog& truth = plant_->true_disturbance();
     const Eigen::Vector4d d = nominal_disturbance(x_true, truth, r.u_applied);

@@ -41,7 +41,10 @@ struct PassResult {
 
 /// @brief The whole run.
 struct ExcavationResult {
-  std::string status = "ok";  ///< ok, target_reached, plan_failed, plant_failed
+  /// ok, target_reached, plan_failed, plant_failed, limits_exceeded (a returned local plan,
+  /// or the applied input or the measured state, beyond a limit by more than 1e-3: `message`
+  /// says which, when and why)
+  std::string status = "ok";
   std::string message;
   std::vector<PassResult> passes;
   ClosedLoopStats stats;

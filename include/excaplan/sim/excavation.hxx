@@ -103,6 +103,14 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     task.start_q_theta = plant.q_theta();
     task.terrain = refit_terrain(plant.terrain(), region, options.refit_degree);
   }
+  // A run that exceeded a limit does not say ok, whatever else it reached.
+  if (result.ok()) {
+    const std::string limits = result.stats.limit_report(ClosedLoop::kLimitTolerance);
+    if (!limits.empty()) {
+      result.message = (result.status == "target_reached" ? "target reached, but " : "") + limits;
+      result.status = "limits_exceeded";
+    }
+  }
   return result;
 }
 
