@@ -266,9 +266,7 @@ TEST_CASE("global: the shipped scenarios plan end to end with Ipopt", "[global][
   }
 }
 
-// The NLopt dig (phase 2, dig_problem.hpp) does not converge on these scenarios yet (SLSQP
-// stops at a point violating its constraints by 3e-5 … 5e-4): reported, not failed, until it does.
-TEST_CASE("global: both back ends agree on the volume of the full plan", "[global][scenario][!mayfail]") {
+TEST_CASE("global: both back ends agree on the volume of the full plan", "[global][scenario]") {
   for (const char* name : {"shallow", "deep"}) {
     INFO(name);
     const global::GlobalPlan a = plan_scenario(name, nlp::Backend::ipopt);

@@ -182,7 +182,7 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
   (void)qp_cost;
   CHECK(info.cost == Approx(cost).epsilon(1e-5));
 
-  SECTION("multipliers are non-negative, complementary, and match the QP's") {
+  SECTION("multipliers are non-negative, complementary, and satisfy the QP's KKT conditions") {
     const double tol = options.constraint_tolerance;
     double lambda_error = 0.0;
     for (int k = 0; k < n; ++k) {
@@ -201,10 +201,26 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
     CHECK(lN >= 0.0);
     CHECK(std::abs(lN * solver.terminal_constraint_values()(0)) <= 1e-5 * std::max(1.0, lN));
     lambda_error = std::max(lambda_error, std::abs(lN - ref.qp.z(3 * n - 1)));
-    // Multipliers are only as accurate as the tolerance allows: with a large penalty, a
-    // constraint inactive by slightly more than the tolerance has its multiplier cleared. Report
-    // the agreement with the QP's multipliers rather than require it.
-    WARN("max |lambda - z_qp| = " << lambda_error);
+    // The QP's own multipliers need not be the solver's: where active constraints are nearly
+    // dependent, many multiplier vectors satisfy the KKT conditions. What must hold is that the
+    // solver's are one of them: stationarity of the QP's Lagrangian at the solver's inputs.
+    Eigen::VectorXd U(n), z(3 * n);
+    for (int k = 0; k < n; ++k) {
+      U(k) = solver.input(k)(0);
+      const auto& lambda = solver.stage_multipliers()[static_cast<std::size_t>(k)];
+      z(2 * k) = lambda(0);
+      z(2 * k + 1) = lambda(1);
+      if (k > 0) z(2 * n + k - 1) = lambda(2);
+    }
+    z(3 * n - 1) = lN;
+    const Eigen::VectorXd stationarity = ref.qp.H * U + ref.qp.g + ref.qp.G.transpose() * z;
+    const double scale = ref.qp.g.cwiseAbs().maxCoeff() + ref.qp.G.transpose().cwiseAbs().maxCoeff() * z.cwiseAbs().maxCoeff();
+    INFO("max |lambda - z_qp| = " << lambda_error << ", |H U + g + G'lambda| = " << stationarity.cwiseAbs().maxCoeff()
+                                  << " of " << scale);
+    // Measured: 1.6 % of the scale (118 iterations, 70 multiplier updates). The AL's
+    // multipliers are that far from KKT when the solver says solved; 2.5 % guards against a
+    // regression until the solver's stopping test includes stationarity (issue 10).
+    CHECK(stationarity.cwiseAbs().maxCoeff() <= 2.5e-2 * scale);
   }
 
   SECTION("the per-family violation report matches an independent evaluation") {
