@@ -4,20 +4,37 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DEXCAPLAN_BUILD_TESTS=OFF -DEXCAPLAN_BUILD_BENCHMARKS=OFF
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "-DCMAKE_CXX_FLAGS_RELEASE=-O2 -DNDEBUG" -DEXCAPLAN_BUILD_TESTS=OFF -DEXCAPLAN_BUILD_BENCHMARKS=OFF
 cmake --build build -j"$(nproc)"
+
+# A failed step stops the demo. A closed loop that ran but exceeded a limit (exit 1, status
+# limits_exceeded in its summary) is reported and the demo goes on.
+run_sim() {  # run_sim OUT_DIR ARGS...
+  local out=$1 rc=0
+  shift
+  ./build/examples/excaplan_sim --out "$out" "$@" || rc=$?
+  if [ "$rc" -ne 0 ]; then
+    local status
+    status=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["status"])' "$out/summary.json" 2>/dev/null || echo none)
+    if [ "$status" != "limits_exceeded" ]; then
+      echo "demo: excaplan_sim failed (exit $rc, status $status)" >&2
+      exit "$rc"
+    fi
+    echo "   WARNING: $(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["message"])' "$out/summary.json")"
+  fi
+}
 
 echo "== the default machine at the scenarios' start pose =="
 ./build/examples/excaplan_inspect --q-theta 1.2,-0.761,2.096,-0.134 | head -12
 for scenario in shallow deep; do
   echo "== ${scenario}: global plan =="
-  ./build/examples/excaplan_plan --scenario "examples/scenarios/${scenario}.json" --backend ipopt --out "out/${scenario}/plan" || true
+  ./build/examples/excaplan_plan --scenario "examples/scenarios/${scenario}.json" --backend ipopt --out "out/${scenario}/plan"
   echo "== ${scenario}: closed loop, one pass =="
-  ./build/examples/excaplan_sim --scenario "examples/scenarios/${scenario}.json" --out "out/${scenario}/sim" --passes 1 || true
+  run_sim "out/${scenario}/sim" --scenario "examples/scenarios/${scenario}.json" --passes 1
   /usr/bin/python3 examples/plot_sim.py "out/${scenario}/sim"
   echo "   summary: out/${scenario}/sim/summary.json, figures: out/${scenario}/sim/*.png"
 done
 echo "== deep: four passes, re-planning on the cut surface =="
-./build/examples/excaplan_sim --scenario examples/scenarios/deep.json --out out/deep/passes --passes 4 || true
+run_sim out/deep/passes --scenario examples/scenarios/deep.json --passes 4
 /usr/bin/python3 examples/plot_sim.py out/deep/passes
 echo "   summary: out/deep/passes/summary.json, terrain after each pass: out/deep/passes/terrain.png"
