@@ -14,6 +14,33 @@ inline const Model& default_model() {
   return model;
 }
 
+/// The default machine with every centre of mass off the boom plane (com(1) != 0 on the upper
+/// structure, boom, arm, bucket and payload) and three distinct principal inertias on every body
+/// (Ixx != Iyy != Izz), so that the lateral-COM swing-pitch coupling and the Ixx/Izz swing terms
+/// of the dynamics are exercised. The parameters hold principal moments only (axes aligned with
+/// the link frame): there are no products of inertia to set. Geometry, masses and limits are the
+/// default machine's, so `random_joint_angles` covers the same region. Passes `validate`.
+inline MachineParameters lateral_com_machine() {
+  MachineParameters m = hx300l_class();
+  m.name = "hx300l_class_lateral_com";
+  Inertia& in = m.inertia;
+  in.upper.com(1) = 0.35;
+  in.upper.inertia_about_com = Eigen::Vector3d(21000.0, 32000.0, 43500.0);
+  in.boom.com(1) = 0.12;
+  in.boom.inertia_about_com = Eigen::Vector3d(650.0, 7300.0, 7800.0);
+  in.arm.com(1) = -0.08;
+  in.arm.inertia_about_com = Eigen::Vector3d(150.0, 1050.0, 1150.0);
+  in.bucket.com(1) = 0.06;
+  in.bucket.inertia_about_com = Eigen::Vector3d(230.0, 310.0, 410.0);
+  m.payload.com_in_bucket(1) = -0.1;
+  return m;
+}
+
+inline const Model& lateral_com_model() {
+  static const Model model(lateral_com_machine());  // validates
+  return model;
+}
+
 /// n joint-angle vectors, uniform over the angle ranges that the strokes reach (shrunk by
 /// `margin` rad so that finite differences stay inside).
 inline std::vector<Eigen::Vector4d> random_joint_angles(int n, unsigned seed, double margin = 1e-3) {
