@@ -1,4 +1,3 @@
-find_package(benchmark 1.5 REQUIRED)
 
 # Every benchmarks/bench_*.cpp becomes one Google Benchmark binary of the same name.
 file(GLOB _benches CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)

@@ -1,6 +1,3 @@
-if(NOT TARGET excaplan::json)
-  message(FATAL_ERROR "The examples read JSON: install nlohmann-json3-dev, or configure with -DEXCAPLAN_BUILD_EXAMPLES=OFF")
-endif()
 
 # Example programs: examples/NN_<name>.cpp builds the program excaplan_<name>.
 file(GLOB _examples CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/[0-9][0-9]_*.cpp)

@@ -1,4 +1,3 @@
-find_package(Catch2 2 REQUIRED)
 include(Catch)
 
 # One Catch2 main, compiled once.
@@ -24,6 +23,20 @@ foreach(area IN LISTS _areas)
   target_compile_definitions(${target} PRIVATE
     EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" EXCAPLAN_BINARY_DIR="${PROJECT_BINARY_DIR}")
   catch_discover_tests(${target} TEST_PREFIX "${area}/" PROPERTIES LABELS ${area})
+endforeach()
+
+# ---- subproject tests: add_subdirectory and FetchContent from this source tree ---------------
+foreach(via subdirectory fetchcontent)
+  set(_dir ${CMAKE_CURRENT_BINARY_DIR}/subproject_${via})
+  add_test(NAME subproject/${via}_configure
+    COMMAND ${CMAKE_COMMAND} -S ${CMAKE_CURRENT_SOURCE_DIR}/subproject_test -B ${_dir} -G ${CMAKE_GENERATOR}
+            -DEXCAPLAN_SOURCE=${PROJECT_SOURCE_DIR} -DEXCAPLAN_VIA=${via})
+  add_test(NAME subproject/${via}_build COMMAND ${CMAKE_COMMAND} --build ${_dir})
+  add_test(NAME subproject/${via}_run COMMAND ${_dir}/subproject_consumer)
+  set_tests_properties(subproject/${via}_configure PROPERTIES FIXTURES_SETUP subproject_${via}_configured LABELS package)
+  set_tests_properties(subproject/${via}_build PROPERTIES FIXTURES_REQUIRED subproject_${via}_configured
+                       FIXTURES_SETUP subproject_${via}_built LABELS package)
+  set_tests_properties(subproject/${via}_run PROPERTIES FIXTURES_REQUIRED subproject_${via}_built LABELS package)
 endforeach()
 
 # ---- package test: install into a staging prefix, then build a consumer against it -------------
