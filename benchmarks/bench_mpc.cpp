@@ -17,9 +17,7 @@
 // Run on one core, e.g.
 //   taskset -c 1 ./build-local/benchmarks/bench_mpc --benchmark_repetitions=5
 //       --benchmark_report_aggregates_only=true          (one command line)
-#include "excaplan/control/feedback_linearizing_pid.hpp"
-#include "excaplan/control/reference_interpolator.hpp"
-#include "excaplan/estimation/momentum_observer.hpp"
+#include "excaplan/control/motion_controller.hpp"
 #include "excaplan/local/local_planner.hpp"
 #include "excaplan/local/reference.hpp"
 #include "excaplan/model/model.hpp"
@@ -128,46 +126,39 @@ struct Scenario {
   double recorded_violation = 0.0;
 };
 
-/// Runs the closed loop once and records the MPC's inputs. The recording planner has no
-/// wall-clock budget, so the sequence does not depend on the load of the machine.
+/// Runs the closed loop once (plant + MotionController) and records the MPC's inputs. The
+/// recording planner has no wall-clock budget, so the sequence does not depend on the load of
+/// the machine.
 void record(Scenario& s) {
   const excaplan::Model& m = model();
   const double t_end = s.reference->end_time() + 0.5;
   const Eigen::Vector4d q0 = m.joint_angles(s.reference->evaluate(0.0).q);
   excaplan::Plant plant(m, excaplan::PlantOptions{}, q0);
-  excaplan::MomentumObserver observer(m);
-  observer.reset(q0, Eigen::Vector4d::Zero());
-  excaplan::FeedbackLinearizingPid controller(m);
-  excaplan::ReferenceInterpolator interpolator(m.linkage(), 64);
-  excaplan::local::LocalPlannerOptions o;
-  o.max_time = 0.0;
-  LocalPlanner planner(m, *s.reference, o);
-  const int n = o.horizon;
-  excaplan::ReferenceInterpolator::States knots(8, n + 1);
-  excaplan::ReferenceInterpolator::Inputs inputs(4, n);
-  const double dt = plant.options().dt;
-  const int steps = static_cast<int>(std::lround(t_end / dt));
+  excaplan::MotionControllerOptions o;
+  o.dt = plant.options().dt;
+  o.dt_mpc = 0.02;
+  o.local.max_time = 0.0;
+  excaplan::MotionController controller(m, o);
+  controller.set_reference(*s.reference);
+  const int steps = static_cast<int>(std::lround(t_end / o.dt));
+  excaplan::ControllerInput in;
+  excaplan::ControllerOutput out;
   for (int i = 0; i < steps; ++i) {
     const excaplan::Vector8d meas = plant.measured_state();
-    const Eigen::Vector4d q = meas.head<4>(), qd = meas.tail<4>();
-    const auto ls = m.linkage().evaluate_angles(q);
-    const Eigen::Vector4d dh = observer.estimate();
-    if (i % 20 == 0) {
-      Sample smp{plant.time(), excaplan::local::Vector8d(), ls.dtheta_dL().cwiseProduct(dh)};
-      smp.x << ls.q_L, ls.dL_dtheta.cwiseProduct(qd);
-      s.samples.push_back(smp);
-      const LocalPlan& p = planner.plan(smp.t, smp.x, smp.delta_hat);
-      s.recorded_violation = std::max(s.recorded_violation, p.max_violation());
-      for (int k = 0; k <= n; ++k) knots.col(k) = p.states[static_cast<std::size_t>(k)];
-      for (int k = 0; k < n; ++k) inputs.col(k) = p.v[static_cast<std::size_t>(k)];
-      interpolator.set_plan(p.t0, p.dt, knots, inputs);
+    in.t = plant.time();
+    in.q_theta = meas.head<4>();
+    in.qdot_theta = meas.tail<4>();
+    if (i == 0) controller.reset(in);
+    controller.update(in, out);
+    if (out.replanned) {
+      // What the MPC saw: x_L and Delta_hat_L = J_L^T Delta_hat.
+      const auto ls = m.linkage().evaluate_angles(in.q_theta);
+      s.samples.push_back({in.t, out.x_L, ls.dtheta_dL().cwiseProduct(out.disturbance_estimate)});
+      s.recorded_violation = std::max(s.recorded_violation, out.plan->max_violation());
     }
-    excaplan::JointReference jr;
-    interpolator.joint(plant.time(), jr);
-    const excaplan::PlantStepResult r = plant.step(controller.compute(q, qd, jr, dh, dt).u);
+    const excaplan::PlantStepResult r = plant.step(out.u);
     if (!r.ok()) throw std::runtime_error("bench_mpc: the recorded closed loop failed");
-    const excaplan::Vector8d after = plant.measured_state();
-    observer.update(after.head<4>(), after.tail<4>(), r.u_applied, dt);
+    in.u_applied = r.u_applied;
   }
 }
 

@@ -32,6 +32,7 @@
 
 #include "excaplan/estimation/momentum_observer.hpp"
 #include "excaplan/control/feedback_linearizing_pid.hpp"
+#include "excaplan/control/motion_controller.hpp"
 #include "excaplan/control/reference_interpolator.hpp"
 
 #include "excaplan/sim/closed_loop.hpp"

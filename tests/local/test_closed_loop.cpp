@@ -1,11 +1,10 @@
 // A short closed loop (Fig. 2 of the paper): plant with friction, FEE soil and payload at 1 ms,
-// momentum observer, FL-PID tracking the local plan, the MPC every 20 ms on the measured state
-// and the observer's estimate. It must stay inside the constraints and not blow up.
+// driven by a MotionController (momentum observer, FL-PID tracking the local plan, the MPC
+// every 20 ms on the measured state and the observer's estimate). It must stay inside the
+// constraints and not blow up.
 #include <catch2/catch.hpp>
 
-#include "excaplan/control/feedback_linearizing_pid.hpp"
-#include "excaplan/control/reference_interpolator.hpp"
-#include "excaplan/estimation/momentum_observer.hpp"
+#include "excaplan/control/motion_controller.hpp"
 #include "excaplan/sim/plant.hpp"
 #include "local/local_fixtures.hpp"
 
@@ -39,48 +38,45 @@ LoopResult close_loop(const Ref& move, double duration, const excaplan::PlantOpt
   const excaplan::Limits& lim = model.limits();
   const Eigen::Vector4d q0 = model.joint_angles(move(0.0).q);
   excaplan::Plant plant(model, plant_options, q0);
-  excaplan::MomentumObserver observer(model);
-  observer.reset(q0, Eigen::Vector4d::Zero());
-  excaplan::FeedbackLinearizingPid controller(model);
-  excaplan::ReferenceInterpolator interpolator(model.linkage(), 64);
   const auto ref = excaplan::local::make_function_reference(move);
-  LocalPlanner planner(model, ref, local_test::deterministic_options(40));
+  // Observer, MPC every 20 ms and FL-PID at the plant rate, on the measured state.
+  excaplan::MotionControllerOptions options;
+  options.dt = plant.options().dt;
+  options.dt_mpc = 0.02;
+  options.local = local_test::deterministic_options(40);
+  options.use_observer = use_observer;
+  excaplan::MotionController controller(model, options);
+  controller.set_reference(ref);
   const excaplan::local::PhysicalConstraints constraints(lim);
-  const int n = planner.options().horizon;
-  excaplan::ReferenceInterpolator::States knots(8, n + 1);
-  excaplan::ReferenceInterpolator::Inputs inputs(4, n);
 
   LoopResult r;
   const double dt = plant.options().dt;
   const int steps = static_cast<int>(std::lround(duration / dt));
-  const int mpc_every = static_cast<int>(std::lround(0.02 / dt));
+  excaplan::ControllerInput in;
+  in.u_applied.setZero();
+  excaplan::ControllerOutput out;
   for (int i = 0; i < steps; ++i) {
-    const double t = plant.time();
     const excaplan::Vector8d meas = plant.measured_state();
-    const Eigen::Vector4d q = meas.head<4>(), qd = meas.tail<4>();
-    const excaplan::LinkageState<double> ls = model.linkage().evaluate_angles(q);
-    local_test::Vector8d x_L;
-    x_L << ls.q_L, ls.dL_dtheta.cwiseProduct(qd);
-    const Eigen::Vector4d dh = use_observer ? observer.estimate() : Eigen::Vector4d::Zero();
-    const Eigen::Vector4d dh_L = ls.dtheta_dL().cwiseProduct(dh);  // Delta_L = J_L^T Delta
-    if (i % mpc_every == 0) {
-      const LocalPlan& p = planner.plan(t, x_L, dh_L);
+    in.t = plant.time();
+    in.q_theta = meas.head<4>();
+    in.qdot_theta = meas.tail<4>();
+    if (i == 0) controller.reset(in);
+    controller.update(in, out);
+    if (out.replanned) {
+      const LocalPlan& p = *out.plan;
       ++r.plans;
       r.unusable += p.usable() ? 0 : 1;
       r.solved += p.status == Status::solved ? 1 : 0;
       r.finite = r.finite && local_test::plan_finite(p);
       r.worst_plan_violation = std::max(r.worst_plan_violation, local_test::recomputed_violation(lim, p));
-      for (int k = 0; k <= n; ++k) knots.col(k) = p.states[static_cast<std::size_t>(k)];
-      for (int k = 0; k < n; ++k) inputs.col(k) = p.v[static_cast<std::size_t>(k)];
-      interpolator.set_plan(p.t0, p.dt, knots, inputs);
     }
-    excaplan::JointReference jr;
-    interpolator.joint(t, jr);
-    const excaplan::ControlOutput c = controller.compute(q, qd, jr, dh, dt);
-    const excaplan::PlantStepResult s = plant.step(c.u);
+    // Delta_L = J_L^T Delta, what the MPC saw.
+    const Eigen::Vector4d dh_L =
+        model.linkage().evaluate_angles(in.q_theta).dtheta_dL().cwiseProduct(out.disturbance_estimate);
+    const excaplan::PlantStepResult s = plant.step(out.u);
+    in.u_applied = s.u_applied;  // reaches the observer with the next update()
     r.finite = r.finite && s.ok();
     const excaplan::Vector8d after = plant.measured_state();
-    observer.update(after.head<4>(), after.tail<4>(), s.u_applied, dt);
 
     // The plant's own motion against eq. (10), and the tracking of the global reference.
     const excaplan::LinkageState<double> la = model.linkage().evaluate_angles(Eigen::Vector4d(after.head<4>()));

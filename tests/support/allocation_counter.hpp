@@ -16,6 +16,12 @@
 /// The counters are process-wide (every thread counts while any scope is alive).
 ///
 /// Usage: { test::AllocationScope scope; real_time_call(); CHECK(scope.allocations() == 0); }
+///
+/// Another TU of the same executable may use the scopes too: it defines
+/// EXCAPLAN_ALLOCATION_COUNTER_NO_REPLACEMENT before including this header, which then declares
+/// the counters and AllocationScope only (the counters are inline variables, shared with the
+/// TU that holds the replacements). It should check that the counter is live, i.e. that the
+/// executable has such a TU.
 
 #include <atomic>
 #include <cstddef>
@@ -135,6 +141,7 @@ inline void release(void* p) noexcept {
 
 }  // namespace excaplan::test
 
+#ifndef EXCAPLAN_ALLOCATION_COUNTER_NO_REPLACEMENT
 namespace excaplan_heap = excaplan::test::allocation_counter_detail;
 
 // Not inlined, so that GCC does not pair an inlined std::free with a call of operator new
@@ -200,3 +207,4 @@ extern "C" void free(void* p) noexcept {
   __libc_free(p);
 }
 #endif
+#endif  // EXCAPLAN_ALLOCATION_COUNTER_NO_REPLACEMENT

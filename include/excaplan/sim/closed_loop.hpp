@@ -14,10 +14,14 @@
 /// injected loads) plus the payload's weight and inertia, and is what `ClosedLoopSample::d`
 /// reports.
 ///
-/// The driver itself is a simulation harness: it keeps a log in memory (reserved up front) and
-/// is not meant for a real-time thread; the components it drives are.
+/// The controller side (observer, MPC, FL-PID and the coordinate changes between them) is one
+/// MotionController (control/motion_controller.hpp), called once per plant step with the
+/// measurement after the step and the input the plant applied; this driver adds the plant,
+/// the statistics and the log. The driver itself is a simulation harness: it keeps a log in
+/// memory (reserved up front) and is not meant for a real-time thread; MotionController is.
 
 #include "excaplan/control/feedback_linearizing_pid.hpp"
+#include "excaplan/control/motion_controller.hpp"
 #include "excaplan/control/reference_interpolator.hpp"
 #include "excaplan/estimation/momentum_observer.hpp"
 #include "excaplan/local/constraints.hpp"
@@ -139,7 +143,7 @@ class ClosedLoop {
   /// @brief Replaces the reference (the next pass's global plan).
   void set_reference(const local::Reference& reference) noexcept {
     reference_ = &reference;
-    planner_.set_reference(reference);
+    controller_.set_reference(reference);
   }
 
   /// @brief Runs until the plan clock reaches t_end; appends samples to `log` (if given) and
@@ -147,13 +151,16 @@ class ClosedLoop {
   void run(double t_end, ClosedLoopStats& stats, std::vector<ClosedLoopSample>* log = nullptr);
 
   double time() const noexcept { return t_; }
-  const local::LocalPlanner& planner() const noexcept { return planner_; }
-  const MomentumObserver& observer() const noexcept { return observer_; }
+  const local::LocalPlanner& planner() const noexcept { return controller_.planner(); }
+  /// @brief The observer, as of the last plant step's start: the sample after a step reaches
+  ///        it with the next step (MotionController's call order).
+  const MomentumObserver& observer() const noexcept { return controller_.observer(); }
+  const MotionController& controller() const noexcept { return controller_; }
   const Options& options() const noexcept { return options_; }
 
  private:
   static Options checked(const Options& o);
-  static local::LocalPlannerOptions planner_options(const Options& o);
+  static MotionControllerOptions controller_options(const Options& o);
 
   /// Delta w.r.t. the payload-free model over the step just taken, from the true state at its
   /// start (file comment): the plant's Delta plus M_0 qddot + h_0 − (M_p qddot + h_p).
@@ -164,13 +171,10 @@ class ClosedLoop {
   Plant* plant_;
   const local::Reference* reference_;
   Options options_;
-  local::LocalPlanner planner_;
-  MomentumObserver observer_;
-  FeedbackLinearizingPid controller_;
-  ReferenceInterpolator interpolator_;
+  MotionController controller_;
   local::PhysicalConstraints constraints_;
-  Eigen::Matrix<double, 8, Eigen::Dynamic> knots_;
-  Eigen::Matrix<double, 4, Eigen::Dynamic> inputs_;
+  ControllerOutput out_;
+  Eigen::Vector4d u_applied_ = Eigen::Vector4d::Zero();  // the plant's input over the last step
   double t_ = 0.0, t_restart_ = 0.0;
   long steps_ = 0;
 };

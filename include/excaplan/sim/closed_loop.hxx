@@ -7,7 +7,6 @@
 #include <algorithm>
 #include <cstdio>
 
-#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <vector>
@@ -84,20 +83,19 @@ EXCAPLAN_INLINE double ClosedLoopStats::solve_ms_max() const {
 EXCAPLAN_INLINE ClosedLoop::ClosedLoop(const Model& model, Plant& plant, const local::Reference& reference,
                                        const Options& options)
     : model_(&model), plant_(&plant), reference_(&reference), options_(checked(options)),
-      planner_(model, reference, planner_options(options_)), observer_(model, options_.observer),
-      controller_(model, options_.controller), interpolator_(model.linkage(), options_.local.horizon + 1),
-      constraints_(model.limits()) {
-  knots_.resize(8, options_.local.horizon + 1);
-  inputs_.resize(4, options_.local.horizon);
+      controller_(model, controller_options(options_)), constraints_(model.limits()) {
+  controller_.set_reference(reference);
   restart(plant.time());
 }
 
 EXCAPLAN_INLINE void ClosedLoop::restart(double t) {
   const Vector8d& x = plant_->measured_state();
-  observer_.reset(x.head<4>(), x.tail<4>());
-  controller_.reset();
-  planner_.reset();
-  interpolator_.clear();
+  ControllerInput in;
+  in.t = t;
+  in.q_theta = x.head<4>();
+  in.qdot_theta = x.tail<4>();
+  controller_.reset(in);
+  u_applied_.setZero();
   t_ = t;
   t_restart_ = t;
   steps_ = 0;
@@ -107,29 +105,33 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
   using Clock = std::chrono::steady_clock;
   const auto wall_start = Clock::now();
   const double t_begin = t_;
-  const int mpc_every = std::max(1, int(std::lround(options_.dt_mpc / options_.dt_plant)));
   const int log_every = std::max(1, options_.log_every);
   if (log) log->reserve(log->size() + std::size_t((t_end - t_) / options_.dt_plant / log_every) + 2);
 
+  ControllerOutput& out = out_;
   while (t_ < t_end - 0.5 * options_.dt_plant) {
+    // The controller: the observer to this sample (with the input of the step just taken),
+    // the MPC when due, the reference, the FL-PID command.
     const Vector8d measured = plant_->measured_state();
-    const Eigen::Vector4d q = measured.head<4>(), qd = measured.tail<4>();
-    const LinkageState<double> ls = model_->linkage().evaluate_angles(q);
-    Vector8d x_L;
-    x_L << ls.q_L, ls.dL_dtheta.cwiseProduct(qd);
-    const Eigen::Vector4d dh = options_.use_observer ? observer_.estimate() : Eigen::Vector4d::Zero();
+    ControllerInput in;
+    in.t = t_;
+    in.q_theta = measured.head<4>();
+    in.qdot_theta = measured.tail<4>();
+    in.u_applied = u_applied_;
+    controller_.update(in, out);
+    const Vector8d& x_L = out.x_L;
+    const Eigen::Vector4d& dh = out.disturbance_estimate;
 
     double solve_ms = -1.0;
-    if (steps_ % mpc_every == 0) {
-      const Eigen::Vector4d dh_L = ls.dtheta_dL().cwiseProduct(dh);  // Delta_hat_L = J_L^T Delta_hat
-      const local::LocalPlan& p = planner_.plan(t_, x_L, dh_L);
+    if (out.replanned && out.plan) {
+      const local::LocalPlan& p = *out.plan;
       solve_ms = 1e3 * p.solve_time;
       stats.mpc_solve_ms.push_back(solve_ms);
       ++stats.mpc_calls;
       stats.mpc_iterations.push_back(p.iterations);
       if (p.status != solver::Status::solved) ++stats.mpc_not_solved;
       if (!p.usable()) {
-        ++stats.mpc_unusable;  // keep tracking the previous plan
+        ++stats.mpc_unusable;  // the controller keeps tracking the previous plan
       } else {
         stats.max_violation.merge(p.violation);
         stats.max_solver_violation.merge(p.solver_violation);
@@ -138,22 +140,12 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
         stats.filtered_stages += p.filtered_stages;
         stats.infeasible_stages += p.infeasible_stages;
         stats.max_filter_change = std::max(stats.max_filter_change, p.filter_max_change);
-        for (int k = 0; k <= p.horizon(); ++k) knots_.col(k) = p.states[std::size_t(k)];
-        for (int k = 0; k < p.horizon(); ++k) inputs_.col(k) = p.v[std::size_t(k)];
-        interpolator_.set_plan(p.t0, p.dt, knots_, inputs_);
       }
     }
 
-    JointReference ref;
-    const ReferenceStatus rs = interpolator_.joint(t_, ref);
-    if (rs == ReferenceStatus::empty) {  // no plan yet: hold still
-      ref.q = q;
-      ref.qdot.setZero();
-      ref.qddot.setZero();
-    }
-    const ControlOutput c = controller_.compute(q, qd, ref, dh, options_.dt_plant);
     const Vector8d x_true = plant_->state();
-    const PlantStepResult r = plant_->step(c.u, options_.dt_plant);
+    const PlantStepResult r = plant_->step(out.u, options_.dt_plant);
+    u_applied_ = r.u_applied;  // reaches the observer with the next update()
     {
       local::FamilyViolation applied;
       constraints_.report_stage(x_L, r.u_applied, true, true, applied);
@@ -163,9 +155,6 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
     if (!r.ok()) ++stats.plant_failures;
     const DisturbanceLog& truth = plant_->true_disturbance();
     const Eigen::Vector4d d = nominal_disturbance(x_true, truth, r.u_applied);
-
-    const Vector8d& next = plant_->measured_state();
-    observer_.update(next.head<4>(), next.tail<4>(), r.u_applied, options_.dt_plant);
 
     // Statistics against the global reference and the true disturbance.
     const local::ReferencePoint g = reference_->evaluate(t_);
@@ -192,7 +181,7 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
       s.dh = dh;
       s.q_L_global = g.q;
       CylinderReference cref;
-      interpolator_.cylinder(t_, cref);
+      controller_.interpolator().cylinder(t_, cref);
       s.q_L_local = cref.q_L;
       s.tip = tip;
       s.tip_global = tip_global;
@@ -219,10 +208,15 @@ EXCAPLAN_INLINE ClosedLoop::Options ClosedLoop::checked(const Options& o) {
   return o;
 }
 
-EXCAPLAN_INLINE local::LocalPlannerOptions ClosedLoop::planner_options(const Options& o) {
-  local::LocalPlannerOptions l = o.local;
-  l.dt = o.dt_mpc;
-  return l;
+EXCAPLAN_INLINE MotionControllerOptions ClosedLoop::controller_options(const Options& o) {
+  MotionControllerOptions c;
+  c.dt = o.dt_plant;
+  c.dt_mpc = o.dt_mpc;
+  c.local = o.local;
+  c.observer = o.observer;
+  c.controller = o.controller;
+  c.use_observer = o.use_observer;
+  return c;
 }
 
 EXCAPLAN_INLINE Eigen::Vector4d ClosedLoop::nominal_disturbance(const Vector8d& x, const DisturbanceLog& truth,
