@@ -89,17 +89,6 @@ ClosedLoopOptions loop_options() {
   return o;
 }
 
-MotionControllerOptions controller_options(const ClosedLoopOptions& l) {
-  MotionControllerOptions o;
-  o.dt = l.dt_plant;
-  o.dt_mpc = l.dt_mpc;
-  o.local = l.local;
-  o.observer = l.observer;
-  o.controller = l.controller;
-  o.use_observer = l.use_observer;
-  return o;
-}
-
 ControllerInput input(double t, const Vector8d& x, const Eigen::Vector4d& u_applied) {
   ControllerInput in;
   in.t = t;
@@ -123,7 +112,7 @@ struct DriveResult {
 DriveResult drive(const Model& m, const local::Reference& ref, const Eigen::Vector4d& q0, double duration,
                   const ClosedLoopOptions& lo) {
   Plant plant(m, PlantOptions{}, q0);
-  MotionController mc(m, controller_options(lo));
+  MotionController mc(m, ClosedLoop::controller_options(lo));
   mc.set_reference(ref);
   const double dt = lo.dt_plant, t_start = plant.time(), t_end = t_start + duration;
   double t = t_start;

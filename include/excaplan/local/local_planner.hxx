@@ -179,36 +179,37 @@ EXCAPLAN_INLINE void LocalPlanner::filter(const Vector8d& x0, LocalPlan& p) cons
   p.cost = cost + problem_.terminal_cost(x);
 }
 
-EXCAPLAN_INLINE FamilyViolation LocalPlanner::solver_violation() const noexcept {
-  const PhysicalConstraints& c = problem_.constraints();
-  const auto& xs = solver_.states();
-  const auto& vs = solver_.inputs();
+namespace detail {
+
+/// Largest violation per family of eq. (10) along states x_0..x_N with inputs u_at(k): force
+/// and power at k = 0..N-1, strokes and flows at k = 1..N (x_0 is the measurement).
+template <class States, class InputAt>
+FamilyViolation trajectory_violation(const PhysicalConstraints& c, const States& xs, int n, InputAt u_at) noexcept {
   FamilyViolation out;
-  const int n = options_.horizon;
-  for (int k = 0; k < n; ++k) {
-    const auto s = static_cast<std::size_t>(k);
-    c.report_stage(xs[s], problem_.feedback_linearization(xs[s], vs[s]), true, k > 0, out);
-  }
+  for (int k = 0; k < n; ++k) c.report_stage(xs[static_cast<std::size_t>(k)], u_at(k), true, k > 0, out);
   PhysicalConstraints::TerminalVector cN;
   c.terminal_values(xs[static_cast<std::size_t>(n)], false, cN);
   for (int i = 0; i < ConstraintIndex::terminal_count; ++i) out.include(ConstraintIndex::terminal_family(i), cN(i));
   return out;
 }
 
+}  // namespace detail
+
+EXCAPLAN_INLINE FamilyViolation LocalPlanner::solver_violation() const noexcept {
+  const auto& xs = solver_.states();
+  const auto& vs = solver_.inputs();
+  return detail::trajectory_violation(problem_.constraints(), xs, options_.horizon, [&](int k) {
+    const auto s = static_cast<std::size_t>(k);
+    return problem_.feedback_linearization(xs[s], vs[s]);
+  });
+}
+
 EXCAPLAN_INLINE void LocalPlanner::report(LocalPlan& p) const noexcept {
   const PhysicalConstraints& c = problem_.constraints();
-  p.violation = FamilyViolation{};
+  p.violation = detail::trajectory_violation(c, p.states, p.horizon(),
+                                             [&](int k) { return p.u[static_cast<std::size_t>(k)]; });
   p.initial_violation = FamilyViolation{};
-  const int n = p.horizon();
-  for (int k = 0; k < n; ++k) {
-    const auto s = static_cast<std::size_t>(k);
-    c.report_stage(p.states[s], p.u[s], true, k > 0, p.violation);
-  }
   c.report_stage(p.states.front(), p.u.front(), false, true, p.initial_violation);
-  PhysicalConstraints::TerminalVector cN;
-  c.terminal_values(p.states.back(), false, cN);
-  for (int i = 0; i < ConstraintIndex::terminal_count; ++i)
-    p.violation.include(ConstraintIndex::terminal_family(i), cN(i));
 }
 
 EXCAPLAN_INLINE void LocalPlanner::hold(const Eigen::Vector4d& q, const Eigen::Vector4d& delta, double payload_mass) noexcept {

@@ -158,9 +158,11 @@ class ClosedLoop {
   const MotionController& controller() const noexcept { return controller_; }
   const Options& options() const noexcept { return options_; }
 
+  /// @brief The settings of the MotionController a ClosedLoop with options `o` runs.
+  static MotionControllerOptions controller_options(const Options& o);
+
  private:
   static Options checked(const Options& o);
-  static MotionControllerOptions controller_options(const Options& o);
 
   /// Delta w.r.t. the payload-free model over the step just taken, from the true state at its
   /// start (file comment): the plant's Delta plus M_0 qddot + h_0 − (M_p qddot + h_p).

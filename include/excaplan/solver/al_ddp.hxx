@@ -117,10 +117,9 @@ auto AlDdp<Problem>::reset() noexcept -> void {
   for (auto& k : K_) k.setZero();
   for (auto& c : cs_) c.setZero();
   for (auto& l : lambda_) l.setZero();
-  for (auto& m : mu_) m.setConstant(options_.initial_penalty);
+  reset_penalties();
   cN_.setZero();
   lambdaN_.setZero();
-  muN_.setConstant(options_.initial_penalty);
   fixed0_.fill(false);
   gains_valid_ = false;
   invalidate_jacobians();
