@@ -20,7 +20,7 @@ int main() {
   }
 
   // The simulated machine (friction, soil, payload) on the scenario's ground, and its controller.
-  Plant plant(model, HeightProfile(scenario.task.terrain.surface, 0.0, 12.0, 0.02), PlantOptions{},
+  Plant plant(model, scenario.task.terrain.surface.to_profile(0.0, 12.0, 0.02), PlantOptions{},
               scenario.task.start_q_theta);
   MotionController controller(model);
   controller.set_reference(plan.trajectory);

@@ -210,7 +210,7 @@ TEST_CASE("excavation: a buried rock and sensor noise during the dig break no li
   po.noise.velocity_std = Eigen::Vector4d::Constant(2e-3);  // rad/s
   po.noise.seed = 11;
   const Terrain& region = sc.task.terrain;
-  Plant plant(model, HeightProfile(region.surface, 0.0, 12.0, base.terrain_spacing), po, sc.task.start_q_theta);
+  Plant plant(model, region.surface.to_profile(0.0, 12.0, base.terrain_spacing), po, sc.task.start_q_theta);
   ClosedLoop loop(model, plant, reference, base.loop);
 
   // Shortened: to 0.5 s past the end of the dig (the rock and the loaded curl out of the soil);

@@ -33,13 +33,16 @@ inline void check_path_sizes(const Eigen::MatrixBase<DX>& x, const Eigen::Matrix
 /// @brief Swept area between the surface and the tip path E_0 … E_n, m² (SPEC §5, eq. (6)
 ///        for free x_k):
 ///        A = ∫_{x_n}^{x_0} z_surf dx − Σ_{k=1}^{n} ½ (z_k + z_{k−1}) (x_{k−1} − x_k).
-///        The integral is exact (antiderivative of the polynomial). For a path under the
-///        surface with x decreasing (digging toward the cabin) A is the cut's area; A is a
-///        smooth polynomial in (x, z) everywhere, so no branch depends on the path.
+///        The integral is exact (the antiderivative of the polynomial or of the height
+///        field's cubics). For a path under the surface with x decreasing (digging toward the
+///        cabin) A is the cut's area; A is smooth in (x, z) everywhere (C² for a polynomial,
+///        C¹ with a second derivative jumping at knots for a height field), so no branch
+///        depends on the path.
+/// @param surface a TerrainCurve, Polynomial or HeightField (value() and integral()).
 /// @param x tip x_0 … x_n (n ≥ 1), @param z tip z_0 … z_n, same size and scalar type.
 /// Precondition (eigen_assert): x.size() == z.size() ≥ 2.
-template <typename DX, typename DZ>
-inline typename DX::Scalar swept_area(const Polynomial& surface, const Eigen::MatrixBase<DX>& x,
+template <typename Surface, typename DX, typename DZ>
+inline typename DX::Scalar swept_area(const Surface& surface, const Eigen::MatrixBase<DX>& x,
                                       const Eigen::MatrixBase<DZ>& z) noexcept {
   using Scalar = typename DX::Scalar;
   detail::check_path_sizes(x, z);
@@ -55,9 +58,9 @@ inline typename DX::Scalar swept_area(const Polynomial& surface, const Eigen::Ma
 ///                  + [j>0] ½(z_{j−1} + z_j),
 ///        ∂A/∂z_j = −½ ([j>0] (x_{j−1} − x_j) + [j<n] (x_j − x_{j+1})).
 /// @param grad_x, grad_z outputs ∂A/∂x and ∂A/∂z, each of the size of x (not resized).
-template <typename DX, typename DZ>
+template <typename Surface, typename DX, typename DZ>
 inline typename DX::Scalar swept_area_with_gradient(
-    const Polynomial& surface, const Eigen::MatrixBase<DX>& x, const Eigen::MatrixBase<DZ>& z,
+    const Surface& surface, const Eigen::MatrixBase<DX>& x, const Eigen::MatrixBase<DZ>& z,
     Eigen::Ref<Eigen::Matrix<typename DX::Scalar, Eigen::Dynamic, 1>> grad_x,
     Eigen::Ref<Eigen::Matrix<typename DX::Scalar, Eigen::Dynamic, 1>> grad_z) noexcept {
   using Scalar = typename DX::Scalar;
@@ -84,8 +87,8 @@ inline typename DX::Scalar swept_area_with_gradient(
 }
 
 /// @brief Swept volume V_swept = swept_area × bucket width, m³ (SPEC §5).
-template <typename DX, typename DZ>
-inline typename DX::Scalar swept_volume(const Polynomial& surface, const Eigen::MatrixBase<DX>& x,
+template <typename Surface, typename DX, typename DZ>
+inline typename DX::Scalar swept_volume(const Surface& surface, const Eigen::MatrixBase<DX>& x,
                                         const Eigen::MatrixBase<DZ>& z,
                                         double bucket_width) noexcept {
   return swept_area(surface, x, z) * typename DX::Scalar(bucket_width);
@@ -95,8 +98,8 @@ inline typename DX::Scalar swept_volume(const Polynomial& surface, const Eigen::
 ///        ∫_{x_n}^{x_0} z_surf dx − (z_0 + 2z_1 + … + 2z_{n−1} + z_n)/(2n) · (x_0 − x_n).
 ///        Equals swept_area() when the x_k are equally spaced; otherwise biased (SPEC §5:
 ///        +2–3 % at the optimum). Kept for comparison only.
-template <typename DX, typename DZ>
-inline typename DX::Scalar swept_area_equal_spacing(const Polynomial& surface,
+template <typename Surface, typename DX, typename DZ>
+inline typename DX::Scalar swept_area_equal_spacing(const Surface& surface,
                                                     const Eigen::MatrixBase<DX>& x,
                                                     const Eigen::MatrixBase<DZ>& z) noexcept {
   using Scalar = typename DX::Scalar;

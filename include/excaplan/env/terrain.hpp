@@ -1,20 +1,22 @@
 #pragma once
 /// @file terrain.hpp
 /// @brief The checked terrain of the global planner (eq. (5), SPEC §5): surface and target
-///        polynomials over the region of interest. Includes polynomial.hpp (Polynomial,
-///        PolynomialFit) and height_profile.hpp (the sampled profile the simulator cuts,
-///        SPEC §4).
+///        curves (polynomials or height fields) over the region of interest. Includes
+///        terrain_curve.hpp (TerrainCurve, Polynomial, PolynomialFit, HeightField) and
+///        height_profile.hpp (the sampled profile the simulator cuts, SPEC §4).
 
 #include "excaplan/common.hpp"
 #include "excaplan/env/height_profile.hpp"
 #include "excaplan/env/polynomial.hpp"
+#include "excaplan/env/terrain_curve.hpp"
 
 #include <utility>
 
 namespace excaplan {
 
-/// @brief The terrain of one dig (eq. (5), SPEC §5): surface and target polynomials over the
-///        region of interest [x_min, x_max], in the cabin frame's [x, z].
+/// @brief The terrain of one dig (eq. (5), SPEC §5): surface and target curves over the
+///        region of interest [x_min, x_max], in the cabin frame's [x, z]. Each curve is a
+///        polynomial (eq. (5)) or a height field (a sampled profile).
 ///
 /// Invariants (checked by the constructors and `check()`): x_min < x_max, both finite, and
 /// z_target(x) ≤ z_surf(x) + 1e-9 m on [x_min, x_max]. The members are public so a loader
@@ -23,17 +25,17 @@ struct Terrain {
   /// Tolerance of the z_target ≤ z_surf check, m (absorbs rounding when target = surface).
   static constexpr double kTolerance = 1e-9;
 
-  Polynomial surface;  ///< z_surf(x), eq. (5)
-  Polynomial target;   ///< z_target(x), eq. (5)
+  TerrainCurve surface;  ///< z_surf(x)
+  TerrainCurve target;   ///< z_target(x)
   double x_min = 0.0;  ///< start of the region of interest, m
   double x_max = 1.0;  ///< end of the region of interest, m
 
   /// @brief A placeholder (z_surf = z_target = 0 on [0, 1]) that passes check().
   Terrain() = default;
 
-  /// @brief A checked terrain. @throws excaplan::invalid_argument, see check().
-  Terrain(Polynomial surface_polynomial, Polynomial target_polynomial, double region_min,
-          double region_max);
+  /// @brief A checked terrain (Polynomial and HeightField convert to TerrainCurve).
+  /// @throws excaplan::invalid_argument, see check().
+  Terrain(TerrainCurve surface_curve, TerrainCurve target_curve, double region_min, double region_max);
 
   /// @brief A checked terrain from coefficient vectors a_0 … a_n (eq. (5)).
   /// @throws excaplan::invalid_argument naming "surface polynomial" or "target polynomial"
@@ -45,8 +47,12 @@ struct Terrain {
   /// @throws excaplan::invalid_argument with "x_min and x_max must be finite",
   ///         "x_min must be below x_max", or "target above the surface at x = …" (the point of
   ///         the largest violation). The gap z_surf − z_target is checked on 200 uniform
-  ///         samples, at both ends and at every critical point of the gap (roots of its
-  ///         derivative), so a violation between samples is still found.
+  ///         samples, at both ends and at every critical point of the gap, so a violation
+  ///         between samples is still found: for two polynomials the roots of the gap's
+  ///         derivative; with a height field every knot of either curve and, between them,
+  ///         the critical points of the gap on short sub-intervals (exact when the gap is
+  ///         piecewise cubic: two height fields, or a height field and a polynomial of degree
+  ///         ≤ 3).
   void check() const;
 
   /// @brief The minimum over [x_min, x_max] of z_surf − z_target and where it occurs

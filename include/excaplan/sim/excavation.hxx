@@ -50,7 +50,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   ExcavationResult result;
   const Terrain& region = first_task.terrain;
   const double x_lo = std::min(0.0, region.x_min - 1.0), x_hi = std::max(12.0, region.x_max + 1.0);
-  Plant plant(model, HeightProfile(region.surface, x_lo, x_hi, options.terrain_spacing), options.plant,
+  Plant plant(model, region.surface.to_profile(x_lo, x_hi, options.terrain_spacing), options.plant,
               first_task.start_q_theta);
   result.surfaces.push_back(plant.terrain());
   global::GlobalTask task = first_task;

@@ -1,0 +1,2 @@
+// terrain_curve.hpp, compiled once for excaplan::compiled.
+#include "excaplan/env/terrain_curve.hxx"
