@@ -5,9 +5,11 @@
 #include <catch2/catch.hpp>
 #include <unsupported/Eigen/AutoDiff>
 
+#include <array>
 #include <cmath>
 #include <limits>
 #include <random>
+#include <vector>
 
 using namespace excaplan;
 
@@ -144,4 +146,48 @@ TEST_CASE("Terrain rejects a bad region and non-finite coefficients", "[terrain]
   t.x_max = 9.5;
   t.target = Polynomial{0.5};
   CHECK_THROWS_WITH(t.check(), Catch::Contains("target above the surface"));
+}
+
+TEST_CASE("Terrain with height fields: check() finds the target above the surface between samples",
+          "[terrain][height_field]") {
+  // Sloped ground sampled every 0.5 m and a flat-floored trench target as points.
+  std::vector<std::array<double, 2>> ground, trench;
+  for (int i = 0; i <= 14; ++i) ground.push_back({4.0 + 0.5 * i, 0.2 - 0.05 * (0.5 * i)});
+  trench = {{4.0, 0.1}, {5.0, 0.05}, {5.6, -1.0}, {8.4, -1.0}, {9.0, -0.1}, {11.0, -0.3}};
+  const HeightField surface = HeightField::from_points(ground, "surface");
+  const HeightField target = HeightField::from_points(trench, "target");
+  const Terrain t(surface, target, 4.5, 9.5);
+  CHECK(t.surface.is_height_field());
+  CHECK(t.target.is_height_field());
+  CHECK(t.surface_height(6.3) == surface.value(6.3));
+  CHECK(t.target_height(7.0) == Approx(-1.0));
+  const auto [x, gap] = t.smallest_gap();
+  CHECK(gap >= 0.0);
+  CHECK(x >= 4.5);
+
+  // A narrow bump of a quadratic target between two of the 200 samples (5.0 and 5.025) and
+  // between the surface's knots (5.0 and 5.5): found at its critical point.
+  Terrain bump(surface, Polynomial{-5.0}, 4.5, 9.5);
+  const double xc = 5.0123, top = surface.value(xc) + 1e-3;
+  bump.target = Polynomial{top - 400.0 * xc * xc, 800.0 * xc, -400.0};
+  CHECK(bump.target_height(5.0) < bump.surface_height(5.0));
+  CHECK(bump.target_height(5.025) < bump.surface_height(5.025));
+  const auto [xb, gb] = bump.smallest_gap();
+  CHECK(xb == Approx(xc).margin(2e-3));  // the gap's minimum: the bump's top on a sloped surface
+  CHECK(gb < -0.9e-3);
+  CHECK_THROWS_WITH(bump.check(), Catch::Contains("target above the surface at x = 5.01"));
+
+  // A target knot above the surface between the surface's knots and the samples.
+  const HeightField spike = HeightField::from_points(
+      {{4.0, -1.0}, {5.011, -1.0}, {5.0123, surface.value(5.0123) + 1e-4}, {5.0136, -1.0}, {11.0, -1.0}});
+  CHECK_THROWS_WITH(Terrain(surface, spike, 4.5, 9.5), Catch::Contains("target above the surface at x = 5.0123"));
+
+  // A surface cubic between knots (two height fields with different knots): the critical
+  // point of the cubic gap inside a cell.
+  const HeightField wavy = HeightField::from_points({{4.0, 0.0}, {4.9, 0.3}, {5.2, -0.2}, {6.0, 0.1}, {10.0, 0.1}});
+  const TerrainCurve flat_target = HeightField::from_points({{4.0, -0.25}, {10.0, -0.25}});
+  const Terrain w(wavy, flat_target, 4.5, 9.5);
+  const auto [xw, gw] = w.smallest_gap();
+  CHECK(gw == Approx(0.05).margin(1e-12));  // the minimum is the knot at 5.2 (PCHIP: no undershoot)
+  CHECK(xw == Approx(5.2).margin(1e-12));
 }
