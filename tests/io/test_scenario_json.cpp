@@ -6,7 +6,12 @@
 
 #include <catch2/catch.hpp>
 
+#include <filesystem>
+#include <fstream>
+#include <limits>
 #include <string>
+#include <utility>
+#include <vector>
 
 using namespace excaplan;
 using io::Json;
@@ -119,4 +124,155 @@ TEST_CASE("scenario: the dump pose must be reachable and keep the soil", "[scena
   CHECK_THAT(error_of([](Json& j) { j["dump"]["tip"] = {6.0, 3.0, 3.3}; }), Contains("'dump.tip'") && Contains("> pi"));
   CHECK_THAT(error_of([](Json& j) { j["dump"]["swing"] = 7.0; }), Contains("'dump.swing'"));
   CHECK_THROWS_WITH(io::load_scenario("/nonexistent/scenario.json"), Contains("cannot open"));
+}
+
+namespace {
+
+// A fresh folder for scenario and CSV files written by a test.
+std::string temp_folder(const std::string& name) {
+  const std::filesystem::path p = std::filesystem::temp_directory_path() / ("excaplan_scenario_" + name);
+  std::filesystem::remove_all(p);
+  std::filesystem::create_directories(p);
+  return p.string() + "/";
+}
+
+void write_file(const std::string& path, const std::string& text) {
+  std::ofstream out(path);
+  out << text;
+}
+
+// The shallow scenario with sampled ground sloping from 0.3 at x = 3 to -0.2 at x = 11.
+Json sampled_json() {
+  Json j = shallow_json();
+  Json pts = Json::array();
+  for (int i = 0; i <= 16; ++i) pts.push_back({3.0 + 0.5 * i, 0.3 - 0.5 * (0.5 * i) / 8.0});
+  j["terrain"]["surface"] = {{"points", pts}};
+  j["terrain"]["target"] = {{"points", {{3.0, 0.0}, {5.0, -0.05}, {5.5, -0.6}, {8.5, -0.6}, {9.0, -0.3}, {11.0, -0.4}}}};
+  return j;
+}
+
+template <typename Edit>
+std::string sampled_error_of(Edit&& edit) {
+  Json j = sampled_json();
+  edit(j);
+  try {
+    io::scenario_from_json(j, "edited.json");
+  } catch (const excaplan::invalid_argument& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST_CASE("scenario: sampled terrain as inline points", "[scenario][height_field]") {
+  const io::Scenario s = io::scenario_from_json(sampled_json(), "sampled.json");
+  const Terrain& t = s.task.terrain;
+  REQUIRE(t.surface.is_height_field());
+  REQUIRE(t.target.is_height_field());
+  CHECK(t.surface.height_field().size() == 17);
+  CHECK(t.surface_height(5.0) == Approx(0.3 - 0.5 * 2.0 / 8.0));
+  CHECK(t.target_height(7.0) == Approx(-0.6));
+  // A polynomial and a sampled curve mix.
+  Json j = sampled_json();
+  j["terrain"]["target"] = {-1.0};
+  const io::Scenario m = io::scenario_from_json(j, "mixed.json");
+  CHECK(m.task.terrain.surface.is_height_field());
+  CHECK(m.task.terrain.target.is_polynomial());
+  CHECK(m.task.terrain.target_height(6.0) == -1.0);
+}
+
+TEST_CASE("scenario: sampled terrain from a CSV file beside the scenario", "[scenario][height_field]") {
+  const std::string dir = temp_folder("csv");
+  std::string csv = "x,z\n";
+  for (int i = 0; i <= 80; ++i) csv += std::to_string(3.0 + 0.1 * i) + "," + std::to_string(0.2 - 0.01 * i) + "\r\n";
+  write_file(dir + "ground.csv", csv);
+  write_file(dir + "floor.csv", "# no header, semicolons, a comment and a blank line\n3.0; -1\n\n11.0; -1\n");
+  Json j = shallow_json();
+  j["terrain"]["surface"] = {{"csv", "ground.csv"}};
+  j["terrain"]["target"] = {{"csv", dir + "floor.csv"}};  // an absolute path
+  write_file(dir + "scenario.json", j.dump(2));
+  const io::Scenario s = io::load_scenario(dir + "scenario.json");
+  REQUIRE(s.task.terrain.surface.is_height_field());
+  CHECK(s.task.terrain.surface.height_field().size() == 81);
+  CHECK(s.task.terrain.surface_height(7.0) == Approx(0.2 - 0.01 * 40).margin(1e-9));
+  CHECK(s.task.terrain.target_height(6.0) == -1.0);
+  // The shipped sampled scenario loads too.
+  const io::Scenario shipped = io::load_scenario(scenario_file("trench_sampled"));
+  CHECK(shipped.task.terrain.surface.is_height_field());
+  CHECK(shipped.task.terrain.target_height(7.0) == Approx(-0.5));
+  CHECK(shipped.task.terrain.smallest_gap().second > 0.0);
+}
+
+TEST_CASE("scenario: sampled terrain errors name the key", "[scenario][height_field][errors]") {
+  using Catch::Contains;
+  struct Case {
+    const char* what;
+    Json value;  // terrain.surface
+    const char* message;
+  };
+  const Json inf = std::numeric_limits<double>::infinity();
+  const std::vector<Case> cases{
+      {"not increasing", {{"points", {{3.0, 0.0}, {5.0, 0.0}, {6.0, 0.0}, {6.0, 0.1}, {11.0, 0.0}}}},
+       "'terrain.surface.points[3]': x must increase (x = 6 after 6)"},
+      {"decreasing", {{"points", {{3.0, 0.0}, {11.0, 0.0}, {10.0, 0.0}}}}, "'terrain.surface.points[2]': x must increase"},
+      {"one point", {{"points", {{3.0, 0.0}}}}, "'terrain.surface.points' needs at least two points (got 1)"},
+      {"no points", {{"points", Json::array()}}, "needs at least two points (got 0)"},
+      {"not covering x_max", {{"points", {{3.0, 0.0}, {9.0, 0.0}}}},
+       "'terrain.surface.points': the points span x in [3, 9], which does not cover [x_min, x_max] = [4.5, 9.5]"},
+      {"not covering x_min", {{"points", {{4.6, 0.0}, {11.0, 0.0}}}}, "does not cover [x_min, x_max]"},
+      {"a string", {{"points", {{3.0, 0.0}, {"a", 0.0}, {11.0, 0.0}}}}, "'terrain.surface.points[1][0]' must be a number"},
+      {"three numbers", {{"points", {{3.0, 0.0, 1.0}, {11.0, 0.0}}}}, "'terrain.surface.points[0]' must be a point [x, z]"},
+      {"not a list", {{"points", 3.0}}, "'terrain.surface.points' must be a list of [x, z] points"},
+      {"both", {{"points", {{3.0, 0.0}, {11.0, 0.0}}}, {"csv", "a.csv"}}, "exactly one of 'points' or 'csv'"},
+      {"neither", Json::object(), "exactly one of 'points' or 'csv'"},
+      {"typo", {{"pionts", {{3.0, 0.0}, {11.0, 0.0}}}}, "unknown key 'terrain.surface.pionts'"},
+      {"missing csv", {{"csv", "no_such_file.csv"}}, "'terrain.surface.csv': cannot open 'no_such_file.csv'"},
+      {"csv not a string", {{"csv", 3}}, "'terrain.surface.csv' must be a string"},
+      {"a string value", "flat", "'terrain.surface' must be a list of coefficients, or an object with 'points' or 'csv'"},
+  };
+  for (const Case& c : cases) {
+    INFO(c.what);
+    CHECK_THAT(sampled_error_of([&](Json& j) { j["terrain"]["surface"] = c.value; }), Contains(c.message));
+  }
+  // A non-finite value (parsed JSON cannot hold one, an edited document can).
+  CHECK_THAT(sampled_error_of([&](Json& j) { j["terrain"]["surface"]["points"][2][1] = inf; }),
+             Contains("'terrain.surface.points[2][1]' must be finite"));
+  CHECK_THAT(sampled_error_of([&](Json& j) { j["terrain"]["surface"]["points"][2][0] = nullptr; }),
+             Contains("'terrain.surface.points[2][0]' must be a number"));
+  // The target above a sampled surface between its points.
+  CHECK_THAT(sampled_error_of([](Json& j) { j["terrain"]["target"] = {0.0}; }),
+             Contains("key 'terrain'") && Contains("target above the surface"));
+  CHECK_THAT(sampled_error_of([](Json& j) { j["terrain"]["target"]["points"][1] = {5.0, 0.5}; }),
+             Contains("target above the surface at x = 5"));
+
+  // Malformed CSV files, each with the line that is wrong.
+  const std::string dir = temp_folder("bad_csv");
+  const std::vector<std::pair<std::string, std::string>> files{
+      {"x,z\n3,0\n5,zero\n11,0\n", "line 3: expected two numbers x,z, got '5,zero'"},
+      {"3,0\n5\n11,0\n", "line 2: expected two numbers x,z, got '5'"},
+      {"3,0,1\n11,0,1\n", "line 1: expected two numbers x,z"},
+      {"3,0\n5,nan\n11,0\n", "line 2: x and z must be finite"},
+      {"3,0\n5,1e999\n11,0\n", "line 2: expected two numbers"},
+      {"x,z\n3,0\n7,0\n6,0\n11,0\n", "line 4: x must increase (x = 6 after 7)"},
+      {"x,z\n3,0\n", "needs at least two points (got 1)"},
+      {"x,z\n", "needs at least two points (got 0)"},
+      {"x,z\n5,0\n11,0\n", "which does not cover [x_min, x_max] = [4.5, 9.5]"},
+      {"x,z\nx,z\n3,0\n11,0\n", "line 2: expected two numbers"},
+  };
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    INFO(files[i].first);
+    const std::string name = "bad" + std::to_string(i) + ".csv";
+    write_file(dir + name, files[i].first);
+    Json j = sampled_json();
+    j["terrain"]["surface"] = {{"csv", name}};
+    write_file(dir + "scenario.json", j.dump());
+    std::string message;
+    try {
+      io::load_scenario(dir + "scenario.json");
+    } catch (const excaplan::invalid_argument& e) {
+      message = e.what();
+    }
+    CHECK_THAT(message, Contains("key 'terrain.surface.csv'") && Contains(dir + name) && Contains(files[i].second));
+  }
 }

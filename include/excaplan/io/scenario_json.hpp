@@ -10,8 +10,9 @@
 ///   "description": "…",                     (optional, string)
 ///   "machine": "hx300l_class",              name of the built-in machine, or a machine file
 ///                                           path, relative to the scenario file's folder
-///   "terrain": { "surface": [a0, a1, …],    z_surf(x) coefficients, lowest degree first
-///                "target":  [a0, …],        z_target(x)
+///   "terrain": { "surface": [a0, a1, …],    z_surf(x) coefficients, lowest degree first,
+///                                           or sampled points (see below)
+///                "target":  [a0, …],        z_target(x), the same forms
 ///                "x_min": 4.5, "x_max": 9.5 },
 ///   "swing_dig": 0.0,                       ψ while digging, rad
 ///   "start_q_theta": [ψ, θ_B, θ_A, θ_K],    start at rest, rad
@@ -21,6 +22,14 @@
 ///   "passes": 1,                            dig cycles, integer ≥ 1
 ///   "sim": { "dt_plant": 0.001, "dt_mpc": 0.02, "horizon": 50 } }
 /// @endcode
+/// A terrain curve may also be sampled, as a HeightField (a shape-preserving piecewise cubic
+/// through the points): `{"points": [[x0, z0], [x1, z1], …]}` inline, or `{"csv": "ground.csv"}`,
+/// a file relative to the scenario file's folder (or absolute) with two numeric columns x,z
+/// (comma, semicolon, tab or space separated; an optional header line; blank lines and lines
+/// starting with '#' skipped). The points need finite values, strictly increasing x, at least
+/// two of them, and must cover [x_min, x_max]; beyond the first and last point the curve
+/// continues flat.
+///
 /// Checks beyond the form (each error names the key): the terrain's target below its surface
 /// on [x_min, x_max] (Terrain::check), the swings within the machine's limits, the start
 /// inside the joint ranges the strokes reach, the dump pose reachable by inverse kinematics

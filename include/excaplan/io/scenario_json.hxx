@@ -12,9 +12,15 @@
 #include "excaplan/model/linkage.hpp"
 #include "excaplan/model/model.hpp"
 
+#include <array>
+#include <cerrno>
 #include <cmath>
+#include <cstdlib>
 #include <exception>
+#include <fstream>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace excaplan::io {
 
@@ -54,6 +60,123 @@ EXCAPLAN_INLINE Eigen::VectorXd coefficients(const JsonReader& r, const std::str
   if (c.size() > 21)
     excaplan::detail::raise("key '" + r.key_path(key) + "' has more than 21 coefficients (degree > 20)");
   return c;
+}
+
+// One field of a CSV line as a number; false unless the whole field is one.
+EXCAPLAN_INLINE bool parse_number(std::string field, double& out) {
+  const std::size_t b = field.find_first_not_of(" \t");
+  const std::size_t e = field.find_last_not_of(" \t");
+  if (b == std::string::npos) return false;
+  field = field.substr(b, e - b + 1);
+  char* end = nullptr;
+  errno = 0;
+  out = std::strtod(field.c_str(), &end);
+  return end == field.c_str() + field.size() && errno != ERANGE;
+}
+
+// Checks that sampled points of a terrain curve are enough and cover the region; `label`
+// starts the message ("key 'terrain.surface.points'").
+EXCAPLAN_INLINE void check_coverage(const std::vector<std::array<double, 2>>& pts, const std::string& label,
+                                    double x_min, double x_max) {
+  if (pts.size() < 2)
+    excaplan::detail::raise(label + " needs at least two points (got " + std::to_string(pts.size()) + ")");
+  if (pts.front()[0] > x_min || pts.back()[0] < x_max)
+    excaplan::detail::raise(label + ": the points span x in [" +
+                            excaplan::detail::format_number(pts.front()[0]) + ", " +
+                            excaplan::detail::format_number(pts.back()[0]) + "], which does not cover [x_min, x_max] = [" +
+                            excaplan::detail::format_number(x_min) + ", " + excaplan::detail::format_number(x_max) +
+                            "]");
+}
+
+// Points x,z from a CSV file: two numeric columns separated by a comma, semicolon, tab or
+// spaces; an optional header line first; blank lines and lines starting with '#' skipped.
+EXCAPLAN_INLINE std::vector<std::array<double, 2>> read_csv_points(const std::string& file, const std::string& key) {
+  std::ifstream in(file);
+  if (!in) excaplan::detail::raise("key '" + key + "': cannot open '" + file + "'");
+  std::vector<std::array<double, 2>> pts;
+  std::string line;
+  bool first = true;
+  for (int number = 1; std::getline(in, line); ++number) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    const std::size_t b = line.find_first_not_of(" \t");
+    if (b == std::string::npos || line[b] == '#') continue;
+    const char* separators = line.find_first_of(",;") != std::string::npos ? ",;" : " \t";
+    std::vector<std::string> fields;
+    std::size_t start = b;
+    while (true) {
+      std::size_t stop = line.find_first_of(separators, start);
+      fields.push_back(line.substr(start, stop == std::string::npos ? std::string::npos : stop - start));
+      if (stop == std::string::npos) break;
+      start = stop + 1;
+      if (separators[0] == ' ') {  // runs of blanks are one separator
+        start = line.find_first_not_of(" \t", start);
+        if (start == std::string::npos) break;
+      }
+    }
+    std::array<double, 2> p{};
+    const bool numbers = fields.size() == 2 && parse_number(fields[0], p[0]) && parse_number(fields[1], p[1]);
+    const bool was_first = first;
+    first = false;
+    if (!numbers) {
+      bool any_number = false;
+      for (const std::string& f : fields) {
+        double ignored = 0.0;
+        any_number = any_number || parse_number(f, ignored);
+      }
+      if (was_first && !any_number) continue;  // the header
+      excaplan::detail::raise("key '" + key + "' ('" + file + "') line " + std::to_string(number) +
+                              ": expected two numbers x,z, got '" + line + "'");
+    }
+    if (!std::isfinite(p[0]) || !std::isfinite(p[1]))
+      excaplan::detail::raise("key '" + key + "' ('" + file + "') line " + std::to_string(number) +
+                              ": x and z must be finite");
+    if (!pts.empty() && !(p[0] > pts.back()[0]))
+      excaplan::detail::raise("key '" + key + "' ('" + file + "') line " + std::to_string(number) +
+                              ": x must increase (x = " + excaplan::detail::format_number(p[0]) + " after " +
+                              excaplan::detail::format_number(pts.back()[0]) + ")");
+    pts.push_back(p);
+  }
+  return pts;
+}
+
+// A terrain curve: coefficients [a0, a1, …], {"points": [[x, z], …]} or {"csv": "file"} (a path
+// relative to the scenario's folder), sampled points covering [x_min, x_max].
+EXCAPLAN_INLINE TerrainCurve terrain_curve(const JsonReader& t, const std::string& key, const std::string& path,
+                                           double x_min, double x_max) {
+  const Json& v = t.at(key);
+  const std::string where = t.key_path(key);
+  if (v.is_array()) return Polynomial(coefficients(t, key), where + " polynomial");
+  if (!v.is_object())
+    excaplan::detail::raise("key '" + where +
+                            "' must be a list of coefficients, or an object with 'points' or 'csv'");
+  const JsonReader c = t.object(key);
+  c.only({"points", "csv"});
+  if (c.has("points") == c.has("csv"))
+    excaplan::detail::raise("key '" + where + "' must have exactly one of 'points' or 'csv'");
+  std::vector<std::array<double, 2>> pts;
+  if (c.has("points")) {
+    const Json& p = c.at("points");
+    const std::string pk = c.key_path("points");
+    if (!p.is_array()) excaplan::detail::raise("key '" + pk + "' must be a list of [x, z] points");
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      const std::string pi = pk + "[" + std::to_string(i) + "]";
+      const Json& q = p[i];
+      if (!q.is_array() || q.size() != 2) excaplan::detail::raise("key '" + pi + "' must be a point [x, z]");
+      pts.push_back({JsonReader::as_number(q[0], pi + "[0]"), JsonReader::as_number(q[1], pi + "[1]")});
+      if (i > 0 && !(pts[i][0] > pts[i - 1][0]))
+        excaplan::detail::raise("key '" + pi + "': x must increase (x = " + excaplan::detail::format_number(pts[i][0]) +
+                                " after " + excaplan::detail::format_number(pts[i - 1][0]) + ")");
+    }
+    check_coverage(pts, "key '" + pk + "'", x_min, x_max);
+  } else {
+    const std::string file = c.string("csv");
+    const std::string ck = c.key_path("csv");
+    if (file.empty()) excaplan::detail::raise("key '" + ck + "' must name a file");
+    const std::string resolved = file[0] == '/' ? file : parent_directory(path) + file;
+    pts = read_csv_points(resolved, ck);
+    check_coverage(pts, "key '" + ck + "' ('" + resolved + "')", x_min, x_max);
+  }
+  return HeightField::from_points(pts, where);
 }
 
 EXCAPLAN_INLINE void apply_soil(const JsonReader& s, Soil& soil) {
@@ -110,12 +233,11 @@ EXCAPLAN_INLINE Scenario scenario_from_json_impl(const Json& j, const std::strin
 
   const JsonReader t = top.object("terrain");
   t.only({"surface", "target", "x_min", "x_max"});
-  const Eigen::VectorXd surface = coefficients(t, "surface");
-  const Eigen::VectorXd target = coefficients(t, "target");
   const double x_min = t.number("x_min"), x_max = t.number("x_max");
+  TerrainCurve surface = terrain_curve(t, "surface", path, x_min, x_max);
+  TerrainCurve target = terrain_curve(t, "target", path, x_min, x_max);
   try {
-    sc.task.terrain = Terrain(Polynomial(surface, "terrain.surface polynomial"),
-                              Polynomial(target, "terrain.target polynomial"), x_min, x_max);
+    sc.task.terrain = Terrain(std::move(surface), std::move(target), x_min, x_max);
   } catch (const excaplan::invalid_argument& e) {
     excaplan::detail::raise("key 'terrain': " + bare_message(e));
   }
