@@ -61,3 +61,55 @@ if(EXCAPLAN_BUILD_TESTS)
             --passes 1 --out ${_sim_out})
   set_tests_properties(examples/sim_shallow_one_pass PROPERTIES LABELS examples)
 endif()
+
+if(EXCAPLAN_BUILD_TESTS)
+  # excaplan_sweep (issue 10, item 5): a small sweep in two worker processes writes its rows and
+  # summary; two shards merge into the whole sweep; bad arguments exit 2 with a message.
+  set(_sweep ${PROJECT_BINARY_DIR}/examples_out/sweep)
+  add_test(NAME examples/sweep_small
+    COMMAND ${CMAKE_COMMAND} -DOUT=${_sweep}/small "-DFILES=rows.csv;summary.json"
+            -DMATCH_FILE=summary.json "-DMATCH=\"scenarios\": 4"
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/run_and_check.cmake --
+            $<TARGET_FILE:excaplan_sweep> --count 4 --seed 1 --jobs 2 --timeout 120 --out ${_sweep}/small)
+  foreach(k 1 2)
+    add_test(NAME examples/sweep_shard_${k}
+      COMMAND ${CMAKE_COMMAND} -DOUT=${_sweep}/shard_${k} "-DFILES=rows.csv;summary.json"
+              -DMATCH_FILE=summary.json "-DMATCH=\"shard\": \"${k}/2\""
+              -P ${CMAKE_CURRENT_SOURCE_DIR}/run_and_check.cmake --
+              $<TARGET_FILE:excaplan_sweep> --count 2 --seed 3 --shard ${k}/2 --timeout 120 --out ${_sweep}/shard_${k})
+    set_tests_properties(examples/sweep_shard_${k} PROPERTIES FIXTURES_SETUP sweep_shards)
+  endforeach()
+  # The merge holds both indices, none missing.
+  add_test(NAME examples/sweep_merge
+    COMMAND ${CMAKE_COMMAND} -DOUT=${_sweep}/merged "-DFILES=rows.csv;summary.json"
+            -DMATCH_FILE=summary.json "-DMATCH=\"missing_indices\": \\[\\].*\"scenarios\": 2"
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/run_and_check.cmake --
+            $<TARGET_FILE:excaplan_sweep> --merge ${_sweep}/shard_1 ${_sweep}/shard_2 --out ${_sweep}/merged)
+  add_test(NAME examples/sweep_merge_twice
+    COMMAND ${CMAKE_COMMAND} -DEXIT=2 "-DMATCH=scenario 0 appears twice"
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake --
+            $<TARGET_FILE:excaplan_sweep> --merge ${_sweep}/shard_1 ${_sweep}/shard_1 --out ${_sweep}/merged_twice)
+  set_tests_properties(examples/sweep_merge examples/sweep_merge_twice PROPERTIES FIXTURES_REQUIRED sweep_shards)
+  set_tests_properties(examples/sweep_small examples/sweep_shard_1 examples/sweep_shard_2 examples/sweep_merge
+    examples/sweep_merge_twice PROPERTIES LABELS examples)
+
+  function(excaplan_sweep_bad_argument name match)
+    add_test(NAME examples/sweep_bad_${name}
+      COMMAND ${CMAKE_COMMAND} -DEXIT=2 "-DMATCH=${match}" -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake --
+              $<TARGET_FILE:excaplan_sweep> ${ARGN})
+    set_tests_properties(examples/sweep_bad_${name} PROPERTIES LABELS examples)
+  endfunction()
+  set(_bad ${PROJECT_BINARY_DIR}/examples_out/sweep_bad)
+  excaplan_sweep_bad_argument(count "--count takes a positive integer" --count 0 --out ${_bad})
+  excaplan_sweep_bad_argument(no_out "--out DIR is required" --count 3)
+  excaplan_sweep_bad_argument(no_count "--count N is required" --out ${_bad})
+  excaplan_sweep_bad_argument(jobs "--jobs takes a positive integer" --count 3 --jobs two --out ${_bad})
+  excaplan_sweep_bad_argument(seed "--seed takes a non-negative integer" --count 3 --seed -5 --out ${_bad})
+  excaplan_sweep_bad_argument(shard "--shard takes K/M with 1 <= K <= M" --count 3 --shard 3/2 --out ${_bad})
+  excaplan_sweep_bad_argument(timeout "--timeout takes a number > 0" --count 3 --timeout 0 --out ${_bad})
+  excaplan_sweep_bad_argument(backend "unknown NLP back end 'snopt'" --count 3 --backend snopt --out ${_bad})
+  excaplan_sweep_bad_argument(unknown "unknown argument '--frobnicate'" --count 3 --frobnicate --out ${_bad})
+  excaplan_sweep_bad_argument(merge_empty "--merge needs at least one sweep directory" --merge --out ${_bad})
+  excaplan_sweep_bad_argument(merge_count "--merge takes only --out, not --count" --merge ${_bad}/a --count 3 --out ${_bad})
+  excaplan_sweep_bad_argument(merge_missing "rows.csv' does not exist" --merge ${_bad}/none --out ${_bad}/m)
+endif()
