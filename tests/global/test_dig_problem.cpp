@@ -161,6 +161,53 @@ TEST_CASE("dig problem: gradient, Jacobian and Hessian against finite difference
   }
 }
 
+TEST_CASE("dig problem on height fields: gradient, Jacobian and Hessian against finite differences",
+          "[dig][height_field]") {
+  const Model& model = test::default_model();
+  // The curves of the polynomial test sampled every 5 cm, and a trench target with a flat
+  // floor: the rows see the height fields' cubics. The second derivative jumps at a knot (C¹
+  // interpolant), which central differences straddle when a waypoint sits on one: the guess
+  // starts at x_max, so the grid is shifted off it.
+  const Polynomial ground{0.1, -0.02, 0.003}, curved{-0.5, 0.0, -0.001};
+  const HeightField surface = HeightField::sample(ground, 2.013, 12.0, 0.05);
+  const HeightField sampled_target = HeightField::sample(curved, 2.013, 12.0, 0.05);
+  const HeightField trench = HeightField::from_points(
+      {{2.0, 0.0}, {4.8, -0.1}, {5.6, -0.9}, {8.0, -1.0}, {8.9, -0.3}, {9.6, -0.05}, {12.0, -0.1}});
+  DigOptions o;
+  o.segments = 20;
+  std::mt19937 rng(17u);
+  for (const HeightField* target : {&sampled_target, &trench}) {
+    const Terrain terrain(surface, *target, 4.5, 9.5);
+    DigProblem p(model, terrain, 0.0, o);
+    for (int r = 0; r < 3; ++r) {
+      const Eigen::VectorXd x = random_point(p, rng);
+      Eigen::VectorXd lambda = Eigen::VectorXd::Zero(p.num_constraints());
+      for (int i = 0; i < lambda.size(); ++i) lambda(i) = std::uniform_real_distribution<double>(-1.0, 1.0)(rng);
+      const nlp::DerivativeCheck d = nlp::check_derivatives(p, x, lambda);
+      INFO(d.message);
+      REQUIRE(d.evaluated);
+      CHECK(d.gradient_error < 1e-8);
+      CHECK(d.jacobian_error < 1e-5);
+      CHECK(d.hessian_error < 1e-5);
+    }
+  }
+  // Near the starting point of the sampled polynomial terrain, as in the polynomial test (at
+  // the trench's guess the Hessian error is 3e-5 with polynomial curves too).
+  const Terrain terrain(surface, sampled_target, 4.5, 9.5);
+  DigProblem p(model, terrain, 0.0, o);
+  DigGuess g = dig_initial_guess(p);
+  g.x(3 * o.segments + 2) -= 2e-3;  // off θ_full
+  const nlp::DerivativeCheck d = nlp::check_derivatives(p, g.x);
+  INFO(d.message);
+  REQUIRE(d.evaluated);
+  CHECK(d.gradient_error < 1e-8);
+  CHECK(d.jacobian_error < 1e-5);
+  CHECK(d.hessian_error < 1e-5);
+  // The swept volume: the polynomial's within the interpolation error.
+  DigProblem exact(model, Terrain(ground, curved, 4.5, 9.5), 0.0, o);
+  CHECK(p.swept_volume(g.x) == Approx(exact.swept_volume(g.x)).epsilon(1e-5));
+}
+
 TEST_CASE("dig initial guess: feasible for both scenarios", "[dig]") {
   const Model& model = test::default_model();
   for (double target : {-0.4, -3.0}) {
