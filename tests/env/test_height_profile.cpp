@@ -239,3 +239,31 @@ TEST_CASE("HeightProfile polynomial refit and its error", "[height_profile]") {
     CHECK_THROWS_AS(h.to_polynomial_fit(2, 0.6, 0.5), excaplan::invalid_argument);
   }
 }
+
+TEST_CASE("deposit raises the profile by exactly the given area", "[terrain][height_profile]") {
+  HeightProfile h(Polynomial{0.1, -0.02}, 0.0, 12.0, 0.02);
+  const double I0 = h.integral(h.x_start(), h.x_end());
+  double total = 0.0;
+  // Inside, across a node-free window, at and beyond both ends.
+  for (const Eigen::Vector3d& c : {Eigen::Vector3d(5.0, 5.1, 0.037), Eigen::Vector3d(7.3, 7.2, 1e-3),
+                                   Eigen::Vector3d(3.001, 3.009, 0.02), Eigen::Vector3d(-0.05, 0.05, 0.01),
+                                   Eigen::Vector3d(11.95, 12.5, 0.02), Eigen::Vector3d(13.0, 13.1, 0.003),
+                                   Eigen::Vector3d(-2.0, -1.0, 0.004)}) {
+    const Eigen::VectorXd before = h.heights();
+    CHECK(h.deposit(c(0), c(1), c(2)) == c(2));
+    total += c(2);
+    CHECK(h.integral(h.x_start(), h.x_end()) - I0 == Approx(total).epsilon(1e-12));
+    CHECK((h.heights() - before).minCoeff() >= 0.0);
+  }
+  // Only the nodes of the window rise, all by the same height.
+  HeightProfile g(Polynomial{0.0}, 0.0, 1.0, 0.1);
+  g.deposit(0.3, 0.5, 0.06);
+  const Eigen::VectorXd& z = g.heights();
+  for (Eigen::Index i = 0; i < z.size(); ++i) CHECK(z(i) == Approx(i >= 3 && i <= 5 ? 0.2 : 0.0).margin(1e-15));
+  // Nothing for a bad area or window.
+  const Eigen::VectorXd kept = g.heights();
+  CHECK(g.deposit(0.3, 0.5, -1.0) == 0.0);
+  CHECK(g.deposit(0.3, 0.5, std::numeric_limits<double>::quiet_NaN()) == 0.0);
+  CHECK(g.deposit(std::numeric_limits<double>::infinity(), 0.5, 1.0) == 0.0);
+  CHECK(g.heights() == kept);
+}

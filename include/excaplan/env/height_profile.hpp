@@ -77,6 +77,14 @@ class HeightProfile {
   ///         the bucket width for a volume).
   double cut(const Eigen::Ref<const Eigen::Matrix2Xd>& path) noexcept;
 
+  /// @brief Raises the nodes with x in [min(x0, x1), max(x0, x1)] by one common height so that
+  ///        the profile's integral over its grid grows by exactly `area` (m², ≥ 0): soil put
+  ///        back, e.g. what spills from a full bucket. A window that holds no node takes the
+  ///        node nearest its centre; a window beyond the grid is moved onto its end nodes.
+  ///        Non-finite or negative areas and non-finite bounds deposit nothing.
+  /// @return the area deposited, m² (`area` or 0).
+  double deposit(double x0, double x1, double area) noexcept;
+
   /// @brief The exact integral ∫_{x0}^{x1} z(x) dx of the interpolated profile (including the
   ///        constant continuation beyond the ends); negative if x1 < x0.
   double integral(double x0, double x1) const noexcept;

@@ -78,6 +78,23 @@ EXCAPLAN_INLINE double HeightProfile::cut(const Eigen::Ref<const Eigen::Matrix2X
   return removed;
 }
 
+EXCAPLAN_INLINE double HeightProfile::deposit(double x0, double x1, double area) noexcept {
+  if (!std::isfinite(x0) || !std::isfinite(x1) || !std::isfinite(area) || !(area > 0.0)) return 0.0;
+  const Eigen::Index last = h_.size() - 1;
+  const double eps = 1e-9 * dx_;
+  const double lo = std::min(x0, x1), hi = std::max(x0, x1);
+  auto node = [&](double f) { return Eigen::Index(std::clamp(f, 0.0, double(last))); };
+  Eigen::Index i0 = node(std::ceil((lo - x_start_ - eps) / dx_));
+  Eigen::Index i1 = node(std::floor((hi - x_start_ + eps) / dx_));
+  if (i0 > i1) i0 = i1 = node(std::round((0.5 * (lo + hi) - x_start_) / dx_));
+  // The integral is the trapezoid sum (end nodes weigh dx/2), as in cut().
+  double weight = 0.0;
+  for (Eigen::Index i = i0; i <= i1; ++i) weight += (i == 0 || i == last) ? 0.5 : 1.0;
+  const double rise = area / (weight * dx_);
+  for (Eigen::Index i = i0; i <= i1; ++i) h_(i) += rise;
+  return area;
+}
+
 EXCAPLAN_INLINE double HeightProfile::integral(double x0, double x1) const noexcept {
   if (std::isnan(x0) || std::isnan(x1)) return std::numeric_limits<double>::quiet_NaN();
   if (x1 < x0) return -integral(x1, x0);
