@@ -5,6 +5,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 using namespace excaplan;
@@ -128,4 +130,21 @@ TEST_CASE("friction rejects bad parameters at set-up", "[friction]") {
   CylinderFriction::Options o;
   o.sign_smoothing(2) = 0.0;
   CHECK_THROWS_AS(CylinderFriction(Friction{}, o), excaplan::invalid_argument);
+}
+
+TEST_CASE("slope_bound bounds the slope of the law at every speed at or above v_low", "[friction]") {
+  const CylinderFriction& f = friction();
+  for (int j = 0; j < 4; ++j) {
+    for (double u : {0.0, 3e5}) {
+      for (double v_low : {0.0, 5e-4, 2e-3, 1e-2}) {
+        double worst = 0.0;
+        for (int i = 0; i < 20000; ++i) {
+          const double v = v_low + 0.2 * i / 20000.0, h = 1e-7;
+          worst = std::max(worst, std::abs(f.magnitude(j, v + h, u) - f.magnitude(j, v - h, u)) / (2.0 * h));
+        }
+        CHECK(worst <= f.slope_bound(j, v_low, u));
+        if (v_low == 0.0) CHECK(f.slope_bound(j, 0.0, u) <= 1.5 * worst);  // and not by much at rest
+      }
+    }
+  }
 }

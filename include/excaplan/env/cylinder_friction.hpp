@@ -15,8 +15,9 @@
 /// work f·dq_L = f·J_theta dq_theta = (J_theta^T f)·dq_theta.
 ///
 /// The sign is smoothed by tanh(v/eps) so that the plant's right-hand side stays Lipschitz; eps
-/// (default 1e-3 m/s, or rad/s for the swing) trades the sharpness of the break-away against
-/// the stiffness the RK4 integrator sees: the slope at v = 0 is (F_s + mu_L |F|)/eps.
+/// (default 1e-3 m/s, or rad/s for the swing) sets the sharpness of the break-away. The slope at
+/// v = 0, (F_s + mu_L |F|)/eps, is stiff for explicit RK4 at 1 ms: the plant takes substeps
+/// (slope_bound()) rather than widening eps, so this law holds as written at every speed.
 
 #include "excaplan/common.hpp"
 #include "excaplan/model/machine_parameters.hpp"
@@ -63,9 +64,24 @@ class CylinderFriction {
   }
 
   /// @brief The largest sign-term level max(F_c, F_s) + mu_L |F| of coordinate j: the slope of
-  ///        F_f at v = 0 is at most level/eps (used by the plant's stiffness guard).
+  ///        the tanh sign term at v = 0 is at most level/eps.
   double peak_level(int j, double actuator_force) const noexcept {
     return std::max(p_.coulomb(j), p_.static_force(j)) + p_.load_coefficient * std::abs(actuator_force);
+  }
+
+  /// @brief An upper bound of |dF_f/dv| of coordinate j over every |v| ≥ v_low, N/(m/s): the
+  ///        sign term (level/eps) sech²(v_low/eps), the viscous sigma_2 and the steepest Stribeck
+  ///        drop. The plant picks its substep count from it; it never changes the force.
+  double slope_bound(int j, double v_low, double actuator_force) const noexcept {
+    const double eps = options_.sign_smoothing(j);
+    const double c = std::cosh(std::min(std::abs(v_low) / eps, 300.0));
+    const double n = p_.stribeck_exponent, vs = p_.stribeck_velocity(j);
+    // max over x of |d/dx e^{−x^n}| = n x^{n−1} e^{−x^n}: at x^n = (n − 1)/n for n ≥ 1; for n < 1
+    // the tanh factor cuts it off near x = eps/v_s.
+    const double g = n >= 1.0 ? n * std::pow((n - 1.0) / n, (n - 1.0) / n) * std::exp(-(n - 1.0) / n)
+                              : n * std::pow(eps / vs, n - 1.0);
+    return peak_level(j, actuator_force) / (eps * c * c) + p_.viscous(j) +
+           std::abs(p_.static_force(j) - p_.coulomb(j)) * g / vs;
   }
 
   /// @brief The force the friction exerts on the actuators, −F_f(qdot_L) per coordinate
