@@ -122,28 +122,95 @@ TEST_CASE("McKyes factors: the closed forms agree with the wedge force balance",
   }
 }
 
-TEST_CASE("the soil force opposes the tip velocity and saturates at P", "[soil]") {
+TEST_CASE("the soil force acts at delta to the blade normal: a hand-computed case", "[soil]") {
+  const Model& m = default_model();
+  const MachineParameters& mp = m.parameters();
   const Polynomial ground{0.0};
   const SoilModel& s = soil();
   const Eigen::Vector4d q = pose(7.0, -0.6, 1.9);
-  for (const Eigen::Vector2d& v : {Eigen::Vector2d(-0.6, 0.0), Eigen::Vector2d(-0.3, 0.2), Eigen::Vector2d(0.1, -0.4),
-                                  Eigen::Vector2d(0.01, 0.0)}) {
-    const Eigen::Vector4d qd = tip_velocity(q, v);
-    const SoilForce f = s.evaluate(q, qd, ground, 0.0);
-    REQUIRE(f.status == SoilStatus::ok);
-    CHECK(f.depth == Approx(0.6).margin(1e-9));
-    CHECK(f.force.dot(v) < 0.0);
-    CHECK(std::abs(cross2(f.force, v)) < 1e-9 * f.force.norm() * v.norm());
-    const double eps = s.options().speed_smoothing;
-    CHECK(f.force.norm() == Approx(f.resistance * v.norm() / std::sqrt(v.squaredNorm() + eps * eps)));
-    CHECK(f.force.norm() <= f.resistance);
+  // The blade from the geometry: rho = atan2(H_z − T_z, H_x − T_x).
+  const ChainPose<double> p = chain_pose(m.geometry(), q);
+  const double rho = std::atan2(p.heel(1) - p.tip(1), p.heel(0) - p.tip(0));
+  REQUIRE(rho > s.options().rake_min);
+  REQUIRE(rho < s.rake_max());
+  // P by a dense scan of the wedge force balance written out:
+  //   P sin(rho + delta + beta + phi) = (W + Q) sin(beta + phi) + C cos phi − C_a cos(rho + beta + phi)
+  // with W = ½ gamma w d² (cot rho + cot beta), C = c w d / sin beta, C_a = c_a w d / sin rho.
+  const double d = 0.6, w = 1.4, gamma = 1800.0 * 9.81, c = 15000.0, ca = 5000.0;
+  const double phi = 0.5236, delta = 0.3491;
+  double P = 1e300;
+  for (int i = 0; i <= 100000; ++i) {
+    const double b = 0.02 + (std::min(M_PI / 2, M_PI - rho - delta - phi - 0.02) - 0.02) * i / 100000.0;
+    const double W = 0.5 * gamma * w * d * d * (1.0 / std::tan(rho) + 1.0 / std::tan(b));
+    const double value = (W * std::sin(b + phi) + c * w * d / std::sin(b) * std::cos(phi) -
+                          ca * w * d / std::sin(rho) * std::cos(rho + b + phi)) /
+                         std::sin(rho + delta + b + phi);
+    P = std::min(P, value);
   }
-  // The smoothing velocity can be raised by a slope cap (the plant's stiffness guard).
-  const Eigen::Vector4d qd = tip_velocity(q, {-0.01, 0.0});
-  const SoilForce capped = s.evaluate(q, qd, ground, 0.0, 1e5);
-  const SoilForce free = s.evaluate(q, qd, ground, 0.0);
-  CHECK(capped.force.norm() <= 1e5 * 0.01 * (1.0 + 1e-12));
-  CHECK(capped.force.norm() < free.force.norm());
+  REQUIRE(mp.soil.cohesion == c);
+  REQUIRE(mp.geometry.bucket_width == w);
+  // On the bucket: F = P (sin(rho + delta), −cos(rho + delta)): resists the pull toward the
+  // cabin (+x) and pushes the bucket down.
+  const Eigen::Vector2d F(P * std::sin(rho + delta), -P * std::cos(rho + delta));
+  for (const Eigen::Vector2d& v : {Eigen::Vector2d(-0.6, 0.0), Eigen::Vector2d(-0.3, 0.2), Eigen::Vector2d(-0.1, -0.02),
+                                  Eigen::Vector2d(0.0, 0.3)}) {
+    const SoilForce f = s.evaluate(q, tip_velocity(q, v), ground, 0.0);
+    REQUIRE(f.status == SoilStatus::ok);
+    CHECK(f.depth == Approx(d).margin(1e-9));
+    CHECK(f.rake == Approx(rho).margin(1e-12));
+    CHECK(f.resistance == Approx(P).epsilon(1e-6));
+    CHECK(f.mobilisation == 1.0);  // every loading speed here is beyond 2 cm/s
+    CHECK(f.force(0) == Approx(F(0)).epsilon(1e-6));
+    CHECK(f.force(1) == Approx(F(1)).epsilon(1e-6));
+    CHECK(f.force.dot(v) < 0.0);  // it never drives the bucket
+    // Joint space: J^T F by finite differences of the tip position; the bucket column is the
+    // moment of F about the bucket pin Q, (T − Q) × F, in the sense of theta_K.
+    const Eigen::MatrixXd dE = test::jacobian(
+        [&](const Eigen::Vector4d& x) { return Eigen::Vector2d(default_model().tip_pose(x).head<2>()); }, q);
+    CHECK(test::max_relative_error(f.joint, Eigen::Vector4d(dE.transpose() * f.force)) < 1e-6);
+    const Eigen::Vector2d r = p.tip - p.bucket_pin;
+    const Eigen::Vector2d dT(dE(0, 3), dE(1, 3));
+    CHECK(dT.dot(r) == Approx(0.0).margin(1e-6));  // dT/dtheta_K is perpendicular to T − Q
+    const double moment = dT.dot(f.force);
+    CHECK(std::abs(moment) == Approx(std::abs(r(0) * f.force(1) - r(1) * f.force(0))).epsilon(1e-6));
+    CHECK(f.joint(3) == Approx(moment).epsilon(1e-6));
+  }
+  // rho = 40°, delta = 20°: the vertical part is half the force, the horizontal 0.866 of it.
+  const Eigen::Vector2d e40 = s.force_direction(40.0 * M_PI / 180.0);
+  CHECK(e40(0) == Approx(0.8660).epsilon(1e-4));  // delta = 0.3491 rad is 20.002°
+  CHECK(e40(1) == Approx(-0.5000).epsilon(1e-4));
+}
+
+TEST_CASE("the soil force is mobilised by the loading speed and never does positive work", "[soil]") {
+  const Polynomial ground{0.0};
+  const SoilModel& s = soil();
+  const double vm = s.options().loading_speed;
+  // The ramp: 0 below 0, smoothstep up to v_m, 1 beyond.
+  CHECK(s.mobilisation(-1.0) == 0.0);
+  CHECK(s.mobilisation(0.0) == 0.0);
+  CHECK(s.mobilisation(0.5 * vm) == Approx(0.5));
+  CHECK(s.mobilisation(0.25 * vm) == Approx(3.0 / 16.0 - 2.0 / 64.0));
+  CHECK(s.mobilisation(vm) == 1.0);
+  CHECK(s.mobilisation(10.0 * vm) == 1.0);
+  CHECK(s.max_mobilisation_slope(-1.0, 1.0) == Approx(1.5 / vm));
+  CHECK(s.max_mobilisation_slope(0.9 * vm, 2.0 * vm) == Approx(6.0 * 0.9 * 0.1 / vm));
+  CHECK(s.max_mobilisation_slope(1.1 * vm, 2.0 * vm) == 0.0);
+  CHECK(s.max_mobilisation_slope(-2.0, -1.0) == 0.0);
+  const Eigen::Vector4d q = pose(7.0, -0.6, 1.9);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> U(-0.5, 0.5);
+  int loaded = 0, unloaded = 0;
+  for (int i = 0; i < 200; ++i) {
+    const Eigen::Vector2d v(U(rng), U(rng));
+    const SoilForce f = s.evaluate(q, tip_velocity(q, v), ground, 0.0);
+    REQUIRE(f.status == SoilStatus::ok);
+    CHECK(f.loading_speed == Approx(-f.direction.dot(v)).margin(1e-12));
+    CHECK(f.force.norm() == Approx(f.resistance * s.mobilisation(f.loading_speed)).margin(1e-9));
+    CHECK(f.force.dot(v) <= 0.0);
+    (f.loading_speed > 0.0 ? loaded : unloaded)++;
+  }
+  CHECK(loaded > 50);
+  CHECK(unloaded > 50);  // pushed away from the cabin or plunged steeply: the face unloads
 }
 
 TEST_CASE("the soil in the bucket adds a surcharge", "[soil]") {

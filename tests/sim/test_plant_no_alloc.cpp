@@ -43,7 +43,7 @@ TEST_CASE("Plant::step does not allocate, digging included", "[plant][malloc]") 
   const Model& m = default_model();
   test::CosineWaypoints ref;
   ref.poses = {test::pose_at(m, 8.0, 0.3, 1.3), test::pose_at(m, 7.3, -0.5, 1.8), test::pose_at(m, 6.3, 0.4, 2.6)};
-  ref.segment_time = 0.6;
+  ref.segment_time = 1.5;  // faster than this the pumps cannot follow and the tip misses the ground
   PlantOptions o;
   o.noise.position_std = Eigen::Vector4d::Constant(1e-5);
   o.external.step_value = Eigen::Vector4d(0.0, 1e4, 0.0, 0.0);
@@ -57,7 +57,7 @@ TEST_CASE("Plant::step does not allocate, digging included", "[plant][malloc]") 
   long allocations = 0;
   {
     test::AllocationScope scope;
-    for (int k = 0; k < 1500; ++k) {
+    for (int k = 0; k < 3000; ++k) {
       const Vector8d x = plant.measured_state();
       if (k > 0) observer.update(x.head<4>(), x.tail<4>(), u_applied, 1e-3);
       const JointReference d = ref.at(plant.time());
@@ -72,6 +72,6 @@ TEST_CASE("Plant::step does not allocate, digging included", "[plant][malloc]") 
   }
   CHECK(dug);
   CHECK(committed);
-  CHECK(plant.gathered_volume() > 0.0);
+  CHECK(plant.removed_volume() > 0.0);
   CHECK(allocations == 0);
 }

@@ -26,14 +26,14 @@
 /// eliminating the soil reaction gives
 ///   P sin(rho + delta + beta + phi) = (W + Q) sin(beta + phi) + C cos phi − C_a cos(rho + beta + phi).
 ///
-/// Conventions of this implementation (document, because the FEE is written for a flat blade on
-/// level ground and a bucket is neither):
+/// Conventions of this implementation (the FEE is written for a flat blade on level ground and
+/// a bucket is neither; the reasoning is in docs/plant.md):
 /// - Rake angle: rho = atan2(H_z − T_z, H_x − T_x), the inclination of the bucket's bottom line
 ///   tip T → heel H above the horizontal direction +x of F_C (away from the cabin), i.e. the
 ///   blade angle seen by soil ahead of a tip that is pulled toward the cabin (the digging
 ///   stroke). rho is clamped to [rake_min, rake_max] with rake_max = π − delta − phi − 0.2 rad so
-///   that the wedge stays closed (cot rho + cot beta > 0, D > 0). A heel below the tip, a vertical
-///   bottom or a bucket moving the other way still get a finite force from the clamped angle.
+///   that the wedge stays closed (cot rho + cot beta > 0, D > 0). A heel below the tip or a
+///   vertical bottom still gets a finite force from the clamped angle.
 /// - beta minimises P over [beta_min, min(π/2, π − rho − delta − phi − wedge_margin)]: a dense
 ///   scan of `scan_points` samples, then golden-section refinement around the best sample
 ///   (deterministic, no allocation, ≈ 60 evaluations).
@@ -41,9 +41,27 @@
 /// - Surcharge q (N/m²): the weight of the soil already in the bucket spread over the bucket
 ///   chord length × width, q = rho_soil g V_payload / (bucket_length w), when
 ///   `Soil::surcharge_from_bucket_fill`; else 0.
-/// - The force acts at the tip and opposes the planar tip velocity v, smoothed at low speed:
-///   F = −P v / sqrt(|v|² + eps_v²); it maps into joint space by the planar (x, z) rows of the
-///   tip Jacobian, Delta_soil = J_E,xz^T F (virtual work F·dE = (J^T F)·dq; swing column zero).
+/// - Direction. P is the force of the blade on the soil, inclined at delta to the blade normal
+///   (the soil slides up the blade face, so the tool's friction on it points down the blade).
+///   With the blade direction b = (cos rho, sin rho) (tip → heel) and its face normal
+///   n = (−sin rho, cos rho) (into the soil ahead of the tip), the force on the BUCKET is
+///     F = P m(s) e,   e = sin(delta) b − cos(delta) n = (sin(rho + delta), −cos(rho + delta)),
+///   in the cut plane (x, z of F_C): a horizontal part P sin(rho + delta) that resists the pull
+///   toward the cabin and a vertical part P cos(rho + delta) that pushes the bucket down
+///   (≈ 0.5 P at rho + delta = 60°).
+/// - Mobilisation m(s). The FEE is a failure load: it is reached when the blade moves into the
+///   soil ahead of it, i.e. at a positive loading speed s = −e·v (v the planar tip velocity;
+///   s = v sin(rho + delta) for a horizontal pull at v). m is the C¹ smoothstep of s/v_m on
+///   [0, 1] (v_m = `loading_speed`, default 2 cm/s): exactly 1 at s ≥ v_m, so the equation holds
+///   unchanged at cutting speed, and 0 at s ≤ 0: a tip that moves away from the face (pushed
+///   back, or plunged steeper than rho + delta below the horizontal) unloads it. The force
+///   therefore never does positive work, F·v = −P m(s) s ≤ 0. Below v_m the soil acts like a
+///   stiff damper, P·1.5/v_m at most, which holds a bucket against a sub-failure load with a
+///   creep under v_m, the way the tanh sign holds a cylinder against static friction.
+/// - The force acts at the tip and maps into joint space by the planar (x, z) rows of the tip
+///   Jacobian, Delta_soil = J_E,xz^T F (virtual work F·dE = (J^T F)·dq; swing column zero).
+///   The bucket column of J_E,xz is perp(T − Q), so the bucket joint gets the moment of F about
+///   the bucket pin Q.
 /// - P is clamped at ≥ 0 (a large adhesion could make the formula negative).
 
 #include "excaplan/common.hpp"
@@ -61,9 +79,8 @@ namespace excaplan {
 
 /// @brief Settings of SoilModel.
 struct SoilModelOptions {
-  /// eps_v of the direction smoothing v / sqrt(|v|² + eps_v²), m/s. The slope P/eps_v at rest
-  /// must stay within the integrator's stability region (see Plant).
-  double speed_smoothing = 0.05;
+  /// v_m: the loading speed at which the FEE force is fully mobilised, m/s (file comment).
+  double loading_speed = 0.02;
   double max_depth = 3.0;        ///< depth clamp, m
   double rake_min = 0.1745;      ///< lower clamp of rho, rad (10°)
   double beta_min = 0.02;        ///< smallest failure angle searched, rad
@@ -105,6 +122,10 @@ struct FeeResult {
 struct SoilForce {
   SoilStatus status = SoilStatus::above_surface;
   Eigen::Vector2d force = Eigen::Vector2d::Zero();  ///< [F_x, F_z] on the bucket at the tip, F_C, N
+  /// e = (sin(rho + delta), −cos(rho + delta)): the unit direction of the force (file comment)
+  Eigen::Vector2d direction = Eigen::Vector2d::Zero();
+  double loading_speed = 0.0;  ///< s = −e·v, m/s
+  double mobilisation = 0.0;   ///< m(s) in [0, 1]; |force| = P m(s)
   Eigen::Vector4d joint = Eigen::Vector4d::Zero();  ///< Delta_soil = J_E,xz^T F, joint space
   double depth = 0.0;       ///< z_surf(E_x) − E_z (unclamped; ≤ 0 above the surface), m
   double rake = 0.0;        ///< rho used (clamped), rad
@@ -158,6 +179,31 @@ class SoilModel {
     return soil_.density * gravity_ * payload_volume / (geometry_.bucket_length * geometry_.bucket_width);
   }
 
+  /// @brief e(rho) = (sin(rho + delta), −cos(rho + delta)), the unit direction of the soil force
+  ///        on the bucket at (clamped) rake rho.
+  Eigen::Vector2d force_direction(double rho) const noexcept {
+    const double a = rho + soil_.tool_friction_angle;
+    return Eigen::Vector2d(std::sin(a), -std::cos(a));
+  }
+
+  /// @brief The mobilisation m(s): 0 for s ≤ 0, smoothstep 3x² − 2x³ of x = s/v_m, 1 for s ≥ v_m.
+  double mobilisation(double s) const noexcept {
+    const double x = s / options_.loading_speed;
+    if (!(x > 0.0)) return 0.0;
+    if (x >= 1.0) return 1.0;
+    return x * x * (3.0 - 2.0 * x);
+  }
+
+  /// @brief The largest slope dm/ds over the loading speeds [s_lo, s_hi], 1/(m/s) (0 outside
+  ///        (0, v_m); at most 1.5/v_m): the plant's stiffness estimate.
+  double max_mobilisation_slope(double s_lo, double s_hi) const noexcept {
+    const double vm = options_.loading_speed;
+    const double lo = std::max(s_lo / vm, 0.0), hi = std::min(s_hi / vm, 1.0);
+    if (!(lo < hi)) return 0.0;
+    const double x = std::clamp(0.5, lo, hi);  // the slope 6x(1 − x)/v_m peaks at x = 1/2
+    return 6.0 * x * (1.0 - x) / vm;
+  }
+
   /// @brief Unclamped rake angle rho = atan2(H_z − T_z, H_x − T_x) of a configuration.
   template <typename D>
   double rake_angle(const Eigen::MatrixBase<D>& q_theta) const noexcept {
@@ -170,12 +216,9 @@ class SoilModel {
   ///        under the surface `surface` (a HeightProfile or Polynomial: anything with
   ///        `height(x)` or `value(x)`), with `payload_volume` m³ of soil in the bucket for the
   ///        surcharge. Zero force with status `above_surface` or `not_finite` otherwise.
-  /// @param max_slope optional cap on the force's slope P/eps at rest, N/(m/s): the smoothing
-  ///        velocity becomes max(eps_v, P / max_slope) (the plant's stiffness guard).
   template <typename Surface, typename D1, typename D2>
   SoilForce evaluate(const Eigen::MatrixBase<D1>& q_theta, const Eigen::MatrixBase<D2>& qdot_theta,
-                     const Surface& surface, double payload_volume = 0.0,
-                     double max_slope = std::numeric_limits<double>::infinity()) const noexcept {
+                     const Surface& surface, double payload_volume = 0.0) const noexcept {
     SoilForce out;
     const Eigen::Vector4d q = q_theta.template cast<double>();
     const Eigen::Vector4d qd = qdot_theta.template cast<double>();
@@ -202,9 +245,10 @@ class SoilModel {
     out.resistance = fee.resistance;
     const Matrix34<double> J = tip_jacobian(geometry_, q);
     const Eigen::Vector2d v = J.topRows<2>() * qd;
-    const double eps = max_slope > 0.0 ? std::max(options_.speed_smoothing, fee.resistance / max_slope)
-                                       : options_.speed_smoothing;
-    out.force = -fee.resistance / std::sqrt(v.squaredNorm() + eps * eps) * v;
+    out.direction = force_direction(out.rake);
+    out.loading_speed = -out.direction.dot(v);
+    out.mobilisation = mobilisation(out.loading_speed);
+    out.force = (fee.resistance * out.mobilisation) * out.direction;
     out.joint = J.topRows<2>().transpose() * out.force;
     out.status = SoilStatus::ok;
     return out;

@@ -24,8 +24,8 @@ EXCAPLAN_INLINE SoilModel::SoilModel(const MachineParameters& m, const Options& 
   if (!(geometry_.bucket_width > 0.0 && geometry_.bucket_length > 0.0))
     detail::raise("SoilModel: bucket width and length must be positive");
   const Options& o = options_;
-  if (!(std::isfinite(o.speed_smoothing) && o.speed_smoothing > 0.0))
-    detail::raise("SoilModel: speed_smoothing must be positive");
+  if (!(std::isfinite(o.loading_speed) && o.loading_speed > 0.0))
+    detail::raise("SoilModel: loading_speed must be finite and positive");
   if (!(std::isfinite(o.max_depth) && o.max_depth > 0.0)) detail::raise("SoilModel: max_depth must be positive");
   if (!(o.beta_min > 0.0 && o.wedge_margin > 0.0 && o.rake_min > 0.0))
     detail::raise("SoilModel: rake_min, beta_min and wedge_margin must be positive");

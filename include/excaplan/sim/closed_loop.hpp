@@ -95,6 +95,9 @@ struct ClosedLoopStats {
   /// then kept tracking the previous plan.
   int mpc_unusable = 0;
   long plant_steps = 0, saturated_steps = 0;
+  /// Plant time during which the pumps could not deliver the cylinder speeds the dynamics
+  /// asked for, by their flow or their power limit (PlantStepResult::flow_limited_time), s.
+  double flow_limited_time = 0.0;
   double tip_square_error_sum = 0.0;
   long tip_samples = 0;
   double observer_error_square_sum = 0.0, disturbance_square_sum = 0.0;

@@ -168,6 +168,7 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
     }
     ++stats.plant_steps;
     if (r.saturated) ++stats.saturated_steps;
+    stats.flow_limited_time += r.flow_limited_time;
 
     if (log && steps_ % log_every == 0) {
       ClosedLoopSample s;

@@ -2,17 +2,19 @@
 /// @file plant.hpp
 /// @brief The plant simulator (PLANT of the paper's Fig. 2): the joint-space dynamics eq. (2),
 ///        M_theta qddot + h_theta = J_theta^T u + Delta, integrated by classical RK4 (1 ms by
-///        default), with the disturbances of SPEC §4 that the planners and the observer never
-///        see: cylinder friction, the FEE soil force, the payload of gathered soil and the terrain
-///        cut, plus optional injected disturbances and sensor noise for tests.
+///        default, in as many substeps as the stiffness needs), with what the planners and the
+///        observer never see: cylinder friction, the FEE soil force, the payload of gathered
+///        soil and the terrain cut, the pumps' flow and power limits, plus optional injected
+///        disturbances and sensor noise for tests. docs/plant.md gives the reasoning.
 ///
 /// What Delta contains. The logged true disturbance is every generalized joint force that is not
 /// J_theta^T u: friction J_theta^T F_fric + soil J_E^T F_soil + the injected Delta_ext + the
-/// stroke end-stop force J_theta^T F_stop. It is evaluated at the state at the START of the
-/// step (the first RK4 stage), so that M(q_k) qddot_k + h(q_k, qdot_k) − J_theta(q_k)^T u_k =
-/// Delta_k holds at the logged samples. Inside a step every RK4 stage re-evaluates friction,
-/// soil, end stops and Delta_ext (at the stage time); the payload mass and the terrain are held
-/// for the step. The payload is part of the plant's rigid-body model (its mass enters M, C, G),
+/// stroke end-stop force J_theta^T F_stop + the force the pump limits take from the actuators.
+/// All but the last are evaluated at the state at the START of the step (the first RK4 stage),
+/// so that M(q_k) qddot_k + h(q_k, qdot_k) − J_theta(q_k)^T u_k = Delta_k holds at the logged
+/// samples while the pumps do not limit; the pump part is the mean over the step. Inside a step
+/// every RK4 stage re-evaluates friction, soil, end stops and Delta_ext (at the stage time); the
+/// payload mass and the terrain are held for the step. The payload is part of the plant's rigid-body model (its mass enters M, C, G),
 /// not of Delta: an observer that runs the nominal model (payload 0) sees its weight and inertia
 /// in Delta_hat on top of the logged Delta.
 ///
@@ -25,23 +27,33 @@
 /// stability region. With zeta = 0 the stop is conservative and its potential is part of
 /// energy().
 ///
-/// Terrain and payload (SPEC §4). The plant owns two height profiles: `terrain()`, the surface
-/// the soil force sees (the surface as it was when the current dig started), and `cut_surface()`,
-/// which every step lowers to min(surface, tip path) along the tip's segment. A dig starts when
-/// the tip goes below `terrain()` and ends when it comes back above; the end commits the cut,
+/// Terrain and payload. The plant owns two height profiles: `terrain()`, the surface the soil
+/// force sees (the surface as it was when the current dig started), and `cut_surface()`, which
+/// every step lowers to min(surface, tip path) along the tip's segment. A dig starts when the
+/// tip goes below `terrain()` and ends when it comes back above; the end commits the cut,
 /// terrain() ← cut_surface(). The area each step removes from cut_surface(), times the bucket
-/// width, adds to the gathered soil volume V_g. The payload in the bucket is
-/// V_p = min(V_g, V_cap(theta)) (excavation_volume.hpp); while the tip is out of the soil the
-/// excess spills for good, V_g ← min(V_g, V_cap(theta)) (so opening the bucket dumps it). Its
-/// mass rho_payload V_p enters the dynamics through `payload_mass`.
+/// width, goes into the bucket. What exceeds V_cap(theta) (excavation_volume.hpp) spills at once
+/// onto cut_surface() ahead of the tip (the side away from the heel; spread by
+/// `spill_spread` and the repose angle), or,
+/// when the bucket is swung off the profile's plane, off the profile; so a full bucket pushes a
+/// heap ahead of it and opening the bucket pours it out. soil_ledger() keeps the balance
+/// (soil_ledger.hpp). The payload's mass rho_payload V_p enters the dynamics through
+/// `payload_mass`.
 ///
-/// Stiffness guard. The tanh-smoothed friction and the speed-smoothed soil force are very steep
-/// at rest (friction (F_s + mu_L |u|)/eps reaches 1e7 N/(m/s) on the bucket cylinder at full
-/// force; the soil P/eps_v ≈ 1.5e6 N/(m/s) at 1 m depth), far beyond what explicit RK4 at 1 ms
-/// can integrate through a ≈ 350 kg effective tip mass. Each stage therefore widens a smoothing
-/// velocity where (and only where) needed, eps ← max(eps, slope_level · m_eff^{-1} · dt / g),
-/// with m_eff^{-1} = (M^-1)_jj / J_j² per cylinder and the largest eigenvalue of
-/// J_xz M^-1 J_xz^T at the tip, g = `stiffness_guard` (default 1 against RK4's 2.78).
+/// Stiffness. The tanh sign of the friction and the mobilisation ramp of the soil force are very
+/// steep near rest (friction (F_s + mu_L |u|)/eps reaches 1e7 N/(m/s) on the bucket cylinder at
+/// full force; the soil 1.5 P/v_m ≈ 6e6 N/(m/s) at 1 m depth) against a ≈ 350 kg effective tip
+/// mass: beyond what explicit RK4 at 1 ms can integrate. The laws are kept as written; instead
+/// each step estimates lambda, the sum of those slopes through the inverse mass they act on
+/// (J_j² (M^-1)_jj per cylinder, e^T J_xz M^-1 J_xz^T e at the tip), at the lowest speed the
+/// step can reach from its start, and takes n = ceil(lambda dt / substep_stability) RK4
+/// substeps (at most max_substeps). Most steps need one.
+///
+/// Pump limits. After each substep the cylinder speeds are shared as PumpLimit says
+/// (pump_limit.hpp): the speeds of the limited cylinders are set to their share by an impulse
+/// that acts on those cylinders only (so the others keep their own dynamics), i.e. the pump
+/// cannot hold the commanded force at that speed. The impulse, divided by dt, is reported as
+/// the force the pumps took away.
 ///
 /// Real-time contract: step() is noexcept and allocates nothing (unless a user callback does);
 /// set-up (constructors, reset(), set_terrain()) throws excaplan::invalid_argument on misuse.
@@ -56,6 +68,8 @@
 #include "excaplan/env/terrain.hpp"
 #include "excaplan/model/model.hpp"
 #include "excaplan/sim/plant_options.hpp"
+#include "excaplan/sim/pump_limit.hpp"
+#include "excaplan/sim/soil_ledger.hpp"
 
 #include <array>
 #include <cmath>
@@ -91,7 +105,26 @@ struct PlantStepResult {
   Eigen::Vector4d u_applied = Eigen::Vector4d::Zero();  ///< u after saturation at the force limits
   std::array<bool, 4> saturated_axes{{false, false, false, false}};
   bool saturated = false;  ///< any axis saturated
+  int substeps = 0;               ///< RK4 substeps taken
+  bool substeps_capped = false;   ///< the stiffness asked for more than max_substeps
+  /// Time of this step during which the pumps could not deliver the demand, for lack of flow
+  /// or of power, and the parts at a pump's flow limit and at the power limit, s.
+  double flow_limited_time = 0.0, at_flow_max_time = 0.0, at_power_max_time = 0.0;
+  /// Mean cylinder-space force the pump limits took from the actuators over the step (N; swing
+  /// N·m): u_applied plus this is what the cylinders realised.
+  Eigen::Vector4d pump_force = Eigen::Vector4d::Zero();
   bool ok() const noexcept { return status == PlantStatus::ok; }
+};
+
+/// @brief Running totals of Plant::step() since construction (or reset_counters()).
+struct PlantCounters {
+  long steps = 0;
+  long substeps = 0;         ///< RK4 substeps taken
+  int max_substeps = 0;      ///< most substeps in one step
+  long capped_steps = 0;     ///< steps whose stiffness asked for more than max_substeps
+  double flow_limited_time = 0.0;  ///< s the pumps could not deliver the demand (flow or power)
+  double at_flow_max_time = 0.0;   ///< s a pump ran at its flow limit
+  double at_power_max_time = 0.0;  ///< s the power limit cut the speeds
 };
 
 /// @brief The true disturbance of the last step, evaluated at the state at its start. For
@@ -103,6 +136,7 @@ struct DisturbanceLog {
   Eigen::Vector4d soil = Eigen::Vector4d::Zero();           ///< J_E^T F_soil
   Eigen::Vector4d external = Eigen::Vector4d::Zero();       ///< Delta_ext
   Eigen::Vector4d end_stop = Eigen::Vector4d::Zero();       ///< J_theta^T F_stop
+  Eigen::Vector4d pump = Eigen::Vector4d::Zero();           ///< J_theta^T pump_force (mean over the step)
   Eigen::Vector4d friction_cylinder = Eigen::Vector4d::Zero();  ///< F_fric in cylinder space
   SoilForce soil_force;                                     ///< planar soil force and FEE data
   double payload_mass = 0.0;                                ///< kg, held over the step
@@ -135,15 +169,20 @@ class Plant {
   /// @brief Replaces the terrain (both the committed surface and the cut surface).
   void set_terrain(HeightProfile terrain);
 
-  /// @brief Sets the soil volume in the bucket (m³, ≥ 0; still capped by V_cap(theta)).
+  /// @brief Sets the soil volume in the bucket (m³, ≥ 0; capped by V_cap(theta)). A set-up call
+  ///        outside the soil ledger: the soil comes from, or goes to, nowhere.
   void set_payload_volume(double volume);
+
+  /// @brief Empties the bucket (the caller dumps it outside the profile) and returns the
+  ///        volume, m³; counted in soil_ledger().dumped.
+  double dump_payload() noexcept;
 
   /// @brief One step of eq. (2) with the default dt.
   PlantStepResult step(const Eigen::Vector4d& u) noexcept { return step(u, options_.dt); }
 
-  /// @brief One RK4 step of eq. (2) over dt with u saturated at limits.force_min/max and held
-  ///        constant (zero-order hold). Rejects NaN u or a bad dt with a status, leaving the
-  ///        state unchanged.
+  /// @brief One step of eq. (2) over dt (RK4 substeps, file comment) with u saturated at
+  ///        limits.force_min/max and held constant (zero-order hold). Rejects NaN u or a bad dt
+  ///        with a status, leaving the state unchanged.
   PlantStepResult step(const Eigen::Vector4d& u, double dt) noexcept;
 
   /// @brief The true state x_theta = [q_theta; qdot_theta].
@@ -163,11 +202,18 @@ class Plant {
   DisturbanceLog disturbance_at(const Eigen::Vector4d& q, const Eigen::Vector4d& qdot, const Eigen::Vector4d& u,
                                 double t) const noexcept;
 
-  /// @brief Soil in the bucket V_p = min(V_g, V_cap(theta)), m³, and its mass, kg.
+  /// @brief Soil in the bucket V_p ≤ V_cap(theta), m³, and its mass, kg.
   double payload_volume() const noexcept { return payload_volume_; }
   double payload_mass() const noexcept { return model_->payload_mass(payload_volume_); }
-  /// @brief Soil gathered since the bucket was last emptied, V_g, m³ (may exceed V_cap while digging).
-  double gathered_volume() const noexcept { return gathered_; }
+  /// @brief Where the soil went since construction: cut, spilled, dumped (soil_ledger.hpp).
+  const SoilLedger& soil_ledger() const noexcept { return ledger_; }
+  /// @brief Soil cut from the profile by the tip, m³ (cumulative).
+  double removed_volume() const noexcept { return ledger_.removed; }
+  /// @brief Soil spilled from the bucket, m³ (cumulative; onto the profile and off it).
+  double spilled_volume() const noexcept { return ledger_.spilled + ledger_.spilled_off_profile; }
+  /// @brief Substep and pump-limit totals.
+  const PlantCounters& counters() const noexcept { return counters_; }
+  void reset_counters() noexcept { counters_ = PlantCounters{}; }
   /// @brief V_cap(theta) at the current state, m³.
   double capacity() const noexcept;
   /// @brief True while the tip is below terrain().
@@ -191,8 +237,19 @@ class Plant {
   const Options& options() const noexcept { return options_; }
   const CylinderFriction& friction_model() const noexcept { return friction_; }
   const SoilModel& soil_model() const noexcept { return soil_; }
+  const PumpLimit& pump_limit() const noexcept { return pump_; }
 
  private:
+  // What the first RK4 stage knows that the substep count needs.
+  struct StageInfo {
+    Eigen::Matrix4d M_inv = Eigen::Matrix4d::Zero();
+    Eigen::Vector4d dL = Eigen::Vector4d::Zero();      // diagonal of J_theta
+    Eigen::Vector4d qdot_L = Eigen::Vector4d::Zero();
+    Eigen::Vector4d stop_damping = Eigen::Vector4d::Zero();  // end-stop damper in contact, N/(m/s)
+    Eigen::Matrix<double, 2, 4> J_tip = Eigen::Matrix<double, 2, 4>::Zero();
+    SoilForce soil;
+  };
+
   static MachineParameters soil_machine(const Model& model, const Options& options);
 
   // C¹ spring of the end stop: force and potential for a penetration p.
@@ -200,18 +257,29 @@ class Plant {
   double stop_energy(double p) const noexcept;
 
   // End-stop force in cylinder space (acts on q_L, positive extends).
+  // `damping` (if given) receives the damper coefficient of each stop in contact.
   Eigen::Vector4d end_stop_force(const Eigen::Vector4d& L, const Eigen::Vector4d& Ldot, const Eigen::Matrix4d& M,
-                                 const Eigen::Vector4d& dL) const noexcept;
+                                 const Eigen::Vector4d& dL, Eigen::Vector4d* damping = nullptr) const noexcept;
 
-  // Right-hand side f_theta(x, u, Delta) of eq. (2); fills `log` with Delta's parts if given.
-  Vector8d rhs(const Vector8d& x, const Eigen::Vector4d& u, double t, double payload_mass, double dt,
-               DisturbanceLog* log) const noexcept;
+  // Right-hand side f_theta(x, u, Delta) of eq. (2); fills `log` with Delta's parts and `info`
+  // with the stiffness data if given.
+  Vector8d rhs(const Vector8d& x, const Eigen::Vector4d& u, double t, double payload_mass, DisturbanceLog* log,
+               StageInfo* info) const noexcept;
+
+  // The stiffness estimate lambda (1/s) of a step of length dt from its first stage.
+  double stiffness(const StageInfo& info, const Vector8d& xdot, const Eigen::Vector4d& u, double dt) const noexcept;
+
+  // Shares the speeds of x among the pumps (PumpLimit) by impulses on the limited cylinders;
+  // adds the impulse (cylinder space, N·s) and the limited time to the step's result.
+  void limit_speeds(Vector8d& x, const Eigen::Vector4d& u, double payload_mass, double h, PlantStepResult& r,
+                    Eigen::Vector4d& impulse) const noexcept;
 
   double surface_depth(const Eigen::Vector2d& tip) const noexcept { return terrain_.height(tip(0)) - tip(1); }
 
-  void update_payload_cap() noexcept;
+  // Spills what exceeds V_cap(theta) ahead of the tip (or off the profile).
+  void spill_excess() noexcept;
 
-  // Cut bookkeeping after a step (SPEC §4).
+  // Cut, payload and spill bookkeeping after a step.
   void update_terrain() noexcept;
 
   void sample_measurement() noexcept;
@@ -220,6 +288,7 @@ class Plant {
   Options options_;
   CylinderFriction friction_;
   SoilModel soil_;
+  PumpLimit pump_;
   HeightProfile terrain_;
   HeightProfile cut_;
   Vector8d x_ = Vector8d::Zero();
@@ -227,8 +296,9 @@ class Plant {
   double time_ = 0.0;
   Eigen::Vector2d tip_ = Eigen::Vector2d::Zero();
   bool digging_ = false;
-  double gathered_ = 0.0;
   double payload_volume_ = 0.0;
+  SoilLedger ledger_;
+  PlantCounters counters_;
   DisturbanceLog log_;
   PlantStepResult last_;
   std::mt19937 rng_;

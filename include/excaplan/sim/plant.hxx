@@ -23,11 +23,19 @@ EXCAPLAN_INLINE Plant::Plant(const Model& model, HeightProfile terrain, const Op
                              const Eigen::Vector4d& q0)
     : model_(&model), options_(options),
       friction_(options.friction_parameters.value_or(model.parameters().friction), options.friction_options),
-      soil_(soil_machine(model, options), options.soil_options), terrain_(std::move(terrain)),
+      soil_(soil_machine(model, options), options.soil_options), pump_(model.limits()), terrain_(std::move(terrain)),
       cut_(terrain_), rng_(options.noise.seed) {
   if (!(std::isfinite(options_.dt) && options_.dt > 0.0)) detail::raise("Plant: dt must be finite and positive");
-  if (!(std::isfinite(options_.stiffness_guard) && options_.stiffness_guard >= 0.0))
-    detail::raise("Plant: stiffness_guard must be finite and non-negative");
+  if (!(std::isfinite(options_.substep_stability) && options_.substep_stability > 0.0 &&
+        options_.substep_stability <= 2.78))
+    detail::raise("Plant: substep_stability must lie in (0, 2.78] (RK4's real-axis stability limit)");
+  if (options_.max_substeps < 1 || options_.max_substeps > 4096)
+    detail::raise("Plant: max_substeps must lie in [1, 4096]");
+  if (!(std::isfinite(options_.spill_spread) && options_.spill_spread > 0.0))
+    detail::raise("Plant: spill_spread must be finite and positive");
+  if (!(std::isfinite(options_.spill_repose_angle) && options_.spill_repose_angle > 0.0 &&
+        options_.spill_repose_angle < 0.5 * M_PI))
+    detail::raise("Plant: spill_repose_angle must lie in (0, pi/2)");
   const EndStopOptions& e = options_.end_stop;
   if (!(std::isfinite(e.stiffness) && e.stiffness > 0.0 && std::isfinite(e.damping_ratio) &&
         e.damping_ratio >= 0.0 && std::isfinite(e.onset) && e.onset > 0.0))
@@ -54,7 +62,7 @@ EXCAPLAN_INLINE void Plant::reset(const Eigen::Vector4d& q0, const Eigen::Vector
   time_ = t0;
   tip_ = chain_pose(model_->geometry(), q0).tip;
   digging_ = surface_depth(tip_) > 0.0;
-  update_payload_cap();
+  spill_excess();
   log_ = DisturbanceLog{};
   log_.payload_mass = payload_mass();
   last_ = PlantStepResult{};
@@ -68,9 +76,16 @@ EXCAPLAN_INLINE void Plant::set_terrain(HeightProfile terrain) {
 }
 
 EXCAPLAN_INLINE void Plant::set_payload_volume(double volume) {
-  if (!(std::isfinite(volume) && volume >= 0.0)) detail::raise("Plant: payload volume must be finite and >= 0");
-  gathered_ = volume;
-  payload_volume_ = std::min(gathered_, capacity());
+  if (!(std::isfinite(volume) && volume >= 0.0))
+    detail::raise("Plant::set_payload_volume: the volume must be finite and >= 0");
+  payload_volume_ = std::min(volume, capacity());
+}
+
+EXCAPLAN_INLINE double Plant::dump_payload() noexcept {
+  const double v = payload_volume_;
+  payload_volume_ = 0.0;
+  ledger_.dumped += v;
+  return v;
 }
 
 EXCAPLAN_INLINE PlantStepResult Plant::step(const Eigen::Vector4d& u, double dt) noexcept {
@@ -93,23 +108,111 @@ EXCAPLAN_INLINE PlantStepResult Plant::step(const Eigen::Vector4d& u, double dt)
   }
   const double m_p = payload_mass();
   DisturbanceLog log;
-  const Vector8d k1 = rhs(x_, r.u_applied, time_, m_p, dt, &log);
-  const Vector8d k2 = rhs(x_ + 0.5 * dt * k1, r.u_applied, time_ + 0.5 * dt, m_p, dt, nullptr);
-  const Vector8d k3 = rhs(x_ + 0.5 * dt * k2, r.u_applied, time_ + 0.5 * dt, m_p, dt, nullptr);
-  const Vector8d k4 = rhs(x_ + dt * k3, r.u_applied, time_ + dt, m_p, dt, nullptr);
-  const Vector8d next = x_ + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-  if (!detail::all_finite(next)) {
+  StageInfo info;
+  Vector8d k1 = rhs(x_, r.u_applied, time_, m_p, &log, &info);
+  const double n_wanted = std::ceil(stiffness(info, k1, r.u_applied, dt) * dt / options_.substep_stability);
+  const int n = n_wanted > double(options_.max_substeps) ? options_.max_substeps : std::max(1, int(n_wanted));
+  r.substeps = n;
+  r.substeps_capped = n_wanted > double(options_.max_substeps);
+  const double h = dt / double(n);
+  Vector8d x = x_;
+  Eigen::Vector4d impulse = Eigen::Vector4d::Zero();
+  for (int i = 0; i < n; ++i) {
+    const double t = time_ + double(i) * h;
+    if (i > 0) k1 = rhs(x, r.u_applied, t, m_p, nullptr, nullptr);
+    const Vector8d k2 = rhs(x + 0.5 * h * k1, r.u_applied, t + 0.5 * h, m_p, nullptr, nullptr);
+    const Vector8d k3 = rhs(x + 0.5 * h * k2, r.u_applied, t + 0.5 * h, m_p, nullptr, nullptr);
+    const Vector8d k4 = rhs(x + h * k3, r.u_applied, t + h, m_p, nullptr, nullptr);
+    x += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+    if (options_.pump_limits && detail::all_finite(x)) limit_speeds(x, r.u_applied, m_p, h, r, impulse);
+  }
+  if (!detail::all_finite(x)) {
     r.status = PlantStatus::numerical_failure;
+    r.substeps = 0;
+    r.flow_limited_time = r.at_flow_max_time = r.at_power_max_time = 0.0;
+    r.pump_force.setZero();
     last_ = r;
     return r;
   }
-  x_ = next;
+  r.pump_force = impulse / dt;
+  log.pump = info.dL.cwiseProduct(r.pump_force);
+  log.total += log.pump;
+  x_ = x;
   time_ += dt;
   log_ = log;
+  ++counters_.steps;
+  counters_.substeps += n;
+  counters_.max_substeps = std::max(counters_.max_substeps, n);
+  if (r.substeps_capped) ++counters_.capped_steps;
+  counters_.flow_limited_time += r.flow_limited_time;
+  counters_.at_flow_max_time += r.at_flow_max_time;
+  counters_.at_power_max_time += r.at_power_max_time;
   update_terrain();
   sample_measurement();
   last_ = r;
   return r;
+}
+
+EXCAPLAN_INLINE double Plant::stiffness(const StageInfo& info, const Vector8d& xdot, const Eigen::Vector4d& u,
+                                        double dt) const noexcept {
+  const Eigen::Vector4d qdd = xdot.tail<4>();
+  double lambda = 0.0;
+  for (int j = 0; j < 4; ++j) {
+    const double inv_mass = info.dL(j) * info.dL(j) * info.M_inv(j, j);  // cylinder-space, 1/kg
+    double slope = info.stop_damping(j);
+    if (options_.friction) {
+      // The lowest speed this step can reach, with a margin for an acceleration that grows.
+      const double reach = 2.0 * dt * std::abs(info.dL(j) * qdd(j)) + 2.0 * friction_.options().sign_smoothing(j);
+      slope += friction_.slope_bound(j, std::max(0.0, std::abs(info.qdot_L(j)) - reach), u(j));
+    }
+    lambda += slope * inv_mass;  // the trace bounds the largest eigenvalue of the PSD sum
+  }
+  const SoilForce& f = info.soil;
+  if (f.in_contact() && f.resistance > 0.0) {
+    const Eigen::Vector2d& e = f.direction;
+    const double s_dot = -e.dot(info.J_tip * qdd);
+    const double band = 2.0 * dt * std::abs(s_dot) + 0.25 * soil_.options().loading_speed;
+    const double slope = f.resistance * soil_.max_mobilisation_slope(f.loading_speed - band, f.loading_speed + band);
+    lambda += slope * e.dot(info.J_tip * info.M_inv * info.J_tip.transpose() * e);
+  }
+  return std::isfinite(lambda) ? lambda : std::numeric_limits<double>::infinity();
+}
+
+EXCAPLAN_INLINE void Plant::limit_speeds(Vector8d& x, const Eigen::Vector4d& u, double payload_mass, double h,
+                                         PlantStepResult& r, Eigen::Vector4d& impulse) const noexcept {
+  std::array<bool, 4> held{{false, false, false, false}};
+  for (int pass = 0; pass < 4; ++pass) {
+    const Eigen::Vector4d q = x.head<4>();
+    const Eigen::Vector4d dL = model_->linkage().evaluate_angles(q).dL_dtheta;
+    const Eigen::Vector4d v = dL.cwiseProduct(x.tail<4>());
+    const PumpShare share = pump_.share(v, u);
+    if (!share.limited()) break;
+    if (pass == 0) {
+      r.flow_limited_time += h;
+      if (share.flow_limited) r.at_flow_max_time += h;
+      if (share.power_limited) r.at_power_max_time += h;
+    }
+    // Cylinders held at their share keep it in later passes (their share is 1 then).
+    Eigen::Vector4d target = v;
+    for (int j = 0; j < 4; ++j) {
+      if (share.scale(j) < 1.0) held[size_t(j)] = true;
+      target(j) = share.scale(j) * v(j);
+    }
+    // Impulse lambda on the held cylinders only: W_SS lambda_S = target_S − v_S with
+    // W = J_theta M^-1 J_theta the cylinder-space inverse mass.
+    const Eigen::Matrix4d M_inv = model_->joint_dynamics().mass_matrix(q, payload_mass).inverse();
+    Eigen::Matrix4d A = Eigen::Matrix4d::Identity();
+    Eigen::Vector4d b = Eigen::Vector4d::Zero();
+    for (int i = 0; i < 4; ++i) {
+      if (!held[size_t(i)]) continue;
+      b(i) = target(i) - v(i);
+      for (int j = 0; j < 4; ++j)
+        if (held[size_t(j)]) A(i, j) = dL(i) * M_inv(i, j) * dL(j);
+    }
+    const Eigen::Vector4d lambda = A.ldlt().solve(b);
+    x.tail<4>() += M_inv * dL.cwiseProduct(lambda);
+    impulse += lambda;
+  }
 }
 
 EXCAPLAN_INLINE DisturbanceLog Plant::disturbance_at(const Eigen::Vector4d& q, const Eigen::Vector4d& qdot,
@@ -117,7 +220,7 @@ EXCAPLAN_INLINE DisturbanceLog Plant::disturbance_at(const Eigen::Vector4d& q, c
   DisturbanceLog log;
   Vector8d x;
   x << q, qdot;
-  rhs(x, u, t, payload_mass(), options_.dt, &log);
+  rhs(x, u, t, payload_mass(), &log, nullptr);
   return log;
 }
 
@@ -161,7 +264,8 @@ EXCAPLAN_INLINE double Plant::stop_energy(double p) const noexcept {
 }
 
 EXCAPLAN_INLINE Eigen::Vector4d Plant::end_stop_force(const Eigen::Vector4d& L, const Eigen::Vector4d& Ldot,
-                                                      const Eigen::Matrix4d& M, const Eigen::Vector4d& dL) const noexcept {
+                                                      const Eigen::Matrix4d& M, const Eigen::Vector4d& dL,
+                                                      Eigen::Vector4d* damping) const noexcept {
   Eigen::Vector4d f = Eigen::Vector4d::Zero();
   if (!options_.end_stop.enabled) return f;
   const EndStopOptions& e = options_.end_stop;
@@ -171,6 +275,7 @@ EXCAPLAN_INLINE Eigen::Vector4d Plant::end_stop_force(const Eigen::Vector4d& L, 
     if (!(p_lo > 0.0) && !(p_hi > 0.0)) continue;
     const double m_eff = M(j, j) / (dL(j) * dL(j));
     const double c = 2.0 * e.damping_ratio * std::sqrt(e.stiffness * m_eff);
+    if (damping != nullptr) (*damping)(j) = c;
     if (p_lo > 0.0) {
       const double fade = std::min(p_lo / e.onset, 1.0);
       f(j) = std::max(0.0, stop_force(p_lo) - fade * c * Ldot(j));  // pushes out, never pulls
@@ -183,7 +288,7 @@ EXCAPLAN_INLINE Eigen::Vector4d Plant::end_stop_force(const Eigen::Vector4d& L, 
 }
 
 EXCAPLAN_INLINE Vector8d Plant::rhs(const Vector8d& x, const Eigen::Vector4d& u, double t, double payload_mass,
-                                    double dt, DisturbanceLog* log) const noexcept {
+                                    DisturbanceLog* log, StageInfo* info) const noexcept {
   const Eigen::Vector4d q = x.head<4>(), qd = x.tail<4>();
   const JointDynamics& jd = model_->joint_dynamics();
   const MassMatrixDerivatives<double> d = jd.mass_matrix_derivatives(q, payload_mass);
@@ -191,34 +296,11 @@ EXCAPLAN_INLINE Vector8d Plant::rhs(const Vector8d& x, const Eigen::Vector4d& u,
   const LinkageState<double> ls = model_->linkage().evaluate_angles(q);
   const Eigen::Vector4d& J = ls.dL_dtheta;  // diagonal of J_theta
   const Eigen::Vector4d qdot_L = J.cwiseProduct(qd);
-  const double guard = options_.stiffness_guard;
 
-  Eigen::Vector4d f_fric = Eigen::Vector4d::Zero();
-  if (options_.friction) {
-    Eigen::Vector4d eps = friction_.options().sign_smoothing;
-    if (guard > 0.0) {
-      // Slope level/eps through the cylinder-space inverse mass (M^-1)_jj / J_j^2 ≤ guard/dt.
-      for (int j = 0; j < 4; ++j) {
-        const double inv_mass = M_inv(j, j) / (J(j) * J(j));
-        eps(j) = std::max(eps(j), friction_.peak_level(j, u(j)) * inv_mass * dt / guard);
-      }
-    }
-    f_fric = friction_.force(qdot_L, u, eps);
-  }
-  const Eigen::Vector4d f_stop = end_stop_force(ls.q_L, qdot_L, d.M, J);
+  const Eigen::Vector4d f_fric = options_.friction ? friction_.force(qdot_L, u) : Eigen::Vector4d::Zero().eval();
+  const Eigen::Vector4d f_stop = end_stop_force(ls.q_L, qdot_L, d.M, J, info != nullptr ? &info->stop_damping : nullptr);
   SoilForce soil;
-  if (options_.soil) {
-    double max_slope = std::numeric_limits<double>::infinity();
-    if (guard > 0.0) {
-      // Largest inverse tip mass: the top eigenvalue of J_xz M^-1 J_xz^T (2x2, closed form).
-      const Eigen::Matrix<double, 2, 4> Jt = tip_jacobian(model_->geometry(), q).topRows<2>();
-      const Eigen::Matrix2d A = Jt * M_inv * Jt.transpose();
-      const double mean = 0.5 * (A(0, 0) + A(1, 1));
-      const double dev = std::sqrt(0.25 * (A(0, 0) - A(1, 1)) * (A(0, 0) - A(1, 1)) + A(0, 1) * A(1, 0));
-      max_slope = guard / (dt * (mean + dev));
-    }
-    soil = soil_.evaluate(q, qd, terrain_, payload_volume_, max_slope);
-  }
+  if (options_.soil) soil = soil_.evaluate(q, qd, terrain_, payload_volume_);
   const Eigen::Vector4d ext = options_.external.evaluate(t, q, qd);
   const Eigen::Vector4d delta = J.cwiseProduct(f_fric + f_stop) + soil.joint + ext;
   const Eigen::Vector4d rhs_tau = J.cwiseProduct(u) + delta - JointDynamics::nonlinear_effects_from(d, qd);
@@ -236,13 +318,40 @@ EXCAPLAN_INLINE Vector8d Plant::rhs(const Vector8d& x, const Eigen::Vector4d& u,
     log->external = ext;
     log->payload_mass = payload_mass;
   }
+  if (info != nullptr) {
+    info->M_inv = M_inv;
+    info->dL = J;
+    info->qdot_L = qdot_L;
+    if (soil.in_contact()) info->J_tip = tip_jacobian(model_->geometry(), q).topRows<2>();
+    info->soil = soil;
+  }
   return xdot;
 }
 
-EXCAPLAN_INLINE void Plant::update_payload_cap() noexcept {
-  const double cap = capacity();
-  if (!digging_) gathered_ = std::min(gathered_, cap);  // out of the soil, the excess spills
-  payload_volume_ = std::min(gathered_, cap);
+EXCAPLAN_INLINE void Plant::spill_excess() noexcept {
+  const double excess = payload_volume_ - capacity();
+  if (!(excess > 0.0)) return;
+  payload_volume_ -= excess;
+  // Off the profile's plane when the swing turns the tip's track more than half a bucket width
+  // away from it (or behind the machine).
+  const double psi = x_(0), w = model_->geometry().bucket_width;
+  if (std::cos(psi) <= 0.0 || std::abs(tip_(0) * std::sin(psi)) > 0.5 * w) {
+    ledger_.spilled_off_profile += excess;
+    return;
+  }
+  // Ahead of the tip: the side away from the heel, where the bucket opens while it drags.
+  const ChainPose<double> pose = chain_pose(model_->geometry(), Eigen::Vector4d(x_.head<4>()));
+  const double ahead = pose.tip(0) >= pose.heel(0) ? 1.0 : -1.0;
+  // The heap already there (soil above the committed surface within 3 m ahead) plus this
+  // spill sets the length it spreads over, so that it stands no steeper than its repose angle.
+  const double x0 = pose.tip(0), x3 = x0 + ahead * 3.0;
+  const double heap = std::max(0.0, ahead * cut_.volume_between(terrain_, x0, x3));
+  const double area = excess / w;
+  const double length =
+      std::max(options_.spill_spread, std::sqrt(2.0 * (heap + area) / std::tan(options_.spill_repose_angle)));
+  cut_.deposit(x0, x0 + ahead * std::min(length, 3.0), area);
+  ledger_.spilled += excess;
+  if (!digging_) commit_cut();  // out of the soil the heap is part of the surface at once
 }
 
 EXCAPLAN_INLINE void Plant::update_terrain() noexcept {
@@ -251,8 +360,10 @@ EXCAPLAN_INLINE void Plant::update_terrain() noexcept {
     Eigen::Matrix2d segment;
     segment.col(0) = tip_;
     segment.col(1) = tip;
-    const double removed = cut_.cut(segment);
-    if (options_.payload) gathered_ += removed * model_->geometry().bucket_width;
+    // The bucket width turns the profile's areas into volumes (excavation_volume.hpp does the same).
+    const double removed = cut_.cut(segment) * model_->geometry().bucket_width;
+    ledger_.removed += removed;
+    if (options_.payload) payload_volume_ += removed;
   }
   tip_ = tip;
   const bool below = surface_depth(tip) > 0.0;
@@ -262,7 +373,7 @@ EXCAPLAN_INLINE void Plant::update_terrain() noexcept {
     digging_ = false;
     commit_cut();
   }
-  update_payload_cap();
+  spill_excess();
 }
 
 EXCAPLAN_INLINE void Plant::sample_measurement() noexcept {

@@ -64,15 +64,26 @@ struct PlantOptions {
   ExternalDisturbance external;
   SensorNoise noise;
   double terrain_spacing = 0.02;  ///< grid of the default flat terrain, m
-  /// Stiffness guard g (0 disables): friction and soil smoothing velocities are widened where
-  /// needed so that their slope at rest, divided by the effective mass it acts on, stays
-  /// ≤ g / dt (RK4's real-axis stability limit is 2.78 / dt).
-  double stiffness_guard = 1.0;
+  /// The cylinder speeds are limited by the pumps' flow and power (sim/pump_limit.hpp).
+  bool pump_limits = true;
+  /// Substeps: each step takes n RK4 substeps of dt/n, with n the smallest count that keeps
+  /// lambda · dt/n ≤ substep_stability for the step's stiffness estimate lambda (friction and
+  /// soil slopes through the inverse mass; RK4's real-axis limit is 2.785), capped at
+  /// max_substeps (a capped step is reported in PlantStepResult and PlantCounters).
+  double substep_stability = 2.0;
+  int max_substeps = 64;
+  /// Soil spilled from a full bucket falls on the profile ahead of the tip over at least
+  /// spill_spread (m), and over a longer length when the heap there would otherwise stand
+  /// steeper than its angle of repose (rad): length ≥ sqrt(2 A / tan(repose)) for a heap of
+  /// area A ahead of the tip.
+  double spill_spread = 0.1;
+  double spill_repose_angle = 0.6;
 
-  /// @brief No friction, soil, payload or cut; conservative end stops (for energy tests).
+  /// @brief No friction, soil, payload, cut or pump limits; conservative end stops (for energy
+  ///        tests).
   static PlantOptions passive() {
     PlantOptions o;
-    o.friction = o.soil = o.payload = o.terrain_cut = false;
+    o.friction = o.soil = o.payload = o.terrain_cut = o.pump_limits = false;
     o.end_stop.damping_ratio = 0.0;
     return o;
   }
