@@ -2,19 +2,23 @@
 // passes: global plan -> local MPC every dt_mpc -> FL-PID at the plant rate -> plant with
 // friction, FEE soil and payload, observer in the loop.
 //
-//   excaplan_sim --scenario FILE --out DIR [--passes N] [--backend ipopt|nlopt] [--log-every K]
-//                [--mpc-budget-ms B] [--ideal-plant] [--no-observer]
+//   excaplan_sim --scenario FILE --out DIR [--passes N|auto] [--backend ipopt|nlopt] [--log-every K]
+//                [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region]
 //
 // --mpc-budget-ms sets the local planner's wall-clock budget per solve (0: iterations only; the
 // default is LocalPlannerOptions::max_time);
 // --ideal-plant switches off friction, soil and payload (the nominal model is then exact);
-// --no-observer feeds zero instead of the disturbance estimate to the MPC and the controller.
-// After each pass the bucket is emptied at the dump pose, the surface the plant has cut is refit
-// as a polynomial, and the next pass is planned on it from where the machine stands, until the
-// target is reached (within 5 cm over the region) or the passes run out. One progress line per
-// pass on stderr. Writes DIR/summary.json, DIR/log.csv (one row per plant step, or every K-th)
-// and DIR/terrain.csv (the surface after each pass). Plots: examples/plot_sim.py DIR.
-// Exit status: 0 done, 1 a plan or the loop failed (files still written), 2 bad arguments.
+// --no-observer feeds zero instead of the disturbance estimate to the MPC and the controller;
+// --whole-region plans every pass over the whole dig region down to the target, as the paper's
+// single dig does, instead of a window and layer of the material left.
+// Each pass digs a window and layer of the soil left above the achievable goal (the target
+// clipped to the reach and to the steepest wall), is planned on the ground as the plant has cut
+// it, and dumps outside the dig region. --passes auto runs until target_reached or stalled.
+// One progress line per pass on stderr. Writes DIR/summary.json (with one entry per pass),
+// DIR/log.csv (one row per plant step, or every K-th) and DIR/terrain.csv (the ground after each
+// pass, the target and the goal). Plots: examples/plot_sim.py DIR.
+// Exit status: 0 target_reached or the passes asked for ran (max_passes), 1 anything else
+// (files still written), 2 bad arguments.
 #include "cli_support.hpp"
 #include "excaplan/global/global_planner.hpp"
 #include "excaplan/io/json.hpp"
@@ -49,7 +53,7 @@ int main(int argc, char** argv) {
   cli::program_name() = "excaplan_sim";
   std::string scenario_path, out_dir, backend_name = "ipopt";
   int passes = -1, log_every = 1;
-  bool ideal_plant = false, observer = true;
+  bool ideal_plant = false, observer = true, whole_region = false;
   double budget_ms = -1.0;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -73,7 +77,8 @@ int main(int argc, char** argv) {
     } else if (arg == "--out") {
       out_dir = value();
     } else if (arg == "--passes") {
-      passes = integer(value());
+      const std::string text = value();
+      passes = text == "auto" ? 0 : integer(text);
     } else if (arg == "--backend") {
       backend_name = value();
     } else if (arg == "--mpc-budget-ms") {
@@ -85,11 +90,13 @@ int main(int argc, char** argv) {
       ideal_plant = true;
     } else if (arg == "--no-observer") {
       observer = false;
+    } else if (arg == "--whole-region") {
+      whole_region = true;
     } else if (arg == "--log-every") {
       log_every = integer(value());
     } else if (arg == "--help" || arg == "-h") {
-      std::cout << "usage: excaplan_sim --scenario FILE --out DIR [--passes N] [--backend ipopt|nlopt] "
-                   "[--log-every K] [--mpc-budget-ms B] [--ideal-plant] [--no-observer]\n";
+      std::cout << "usage: excaplan_sim --scenario FILE --out DIR [--passes N|auto] [--backend ipopt|nlopt] "
+                   "[--log-every K] [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region]\n";
       return 0;
     } else {
       cli::fail("unknown argument '" + arg + "'");
@@ -121,14 +128,15 @@ int main(int argc, char** argv) {
   options.loop.local.horizon = scenario.sim.horizon;
   options.loop.log_every = log_every;
   options.loop.use_observer = observer;
+  options.pass_planning = !whole_region;
   if (budget_ms >= 0.0) options.loop.local.max_time = 1e-3 * budget_ms;
-  const Terrain& region = scenario.task.terrain;
 
   ExcavationResult run;
   try {
     run = simulate_excavation(model, scenario.task, options, [&](const PassResult& p, int pass) {
-      std::cerr << "excaplan_sim: pass " << pass << ": volume " << p.volume << " m3, remaining depth " << p.gap_after
-                << " m, global plan " << p.plan.plan_time << " s\n";
+      std::cerr << "excaplan_sim: pass " << pass << ": volume " << p.volume << " m3, remaining " << p.remaining_volume
+                << " m3, largest gap " << p.gap.max_abs << " m, global plan " << p.plan_time << " s, t = " << p.end_time
+                << " s\n";
     });
   } catch (const std::exception& e) {
     cli::fail(e.what());
@@ -146,29 +154,24 @@ int main(int argc, char** argv) {
   }
   {
     std::ofstream csv = cli::open_out(dir + "terrain.csv");
-    csv << "pass,x,z_surface,z_target\n";
+    csv << "pass,x,z_surface,z_target,z_goal\n";
     for (std::size_t p = 0; p < run.surfaces.size(); ++p) {
       const HeightProfile& s = run.surfaces[p];
       for (int i = 0; i < s.size(); ++i)
-        csv << p << ',' << s.x_at(i) << ',' << s.heights()(i) << ',' << region.target.value(s.x_at(i)) << '\n';
+        csv << p << ',' << s.x_at(i) << ',' << s.heights()(i) << ',' << run.goal.target.height(s.x_at(i)) << ','
+            << run.goal.height(s.x_at(i)) << '\n';
     }
   }
 
   const ClosedLoopStats& stats = run.stats;
-  std::vector<double> volume_per_pass, plan_time;
-  for (const PassResult& p : run.passes) {
-    volume_per_pass.push_back(p.volume);
-    plan_time.push_back(p.plan.plan_time);
-  }
   io::Json summary;
   summary["scenario"] = scenario_path;
-  summary["status"] = run.status;
+  summary["status"] = to_string(run.status);
   summary["message"] = run.message;
   summary["backend"] = nlp::to_string(backend);
   summary["passes"] = int(run.passes.size());
   summary["volume_m3"] = run.total_volume();
-  summary["volume_per_pass_m3"] = volume_per_pass;
-  summary["global_plan_time_s"] = plan_time;
+  summary["volume_balance_m3"] = run.volume_balance;
   summary["mpc_solve_ms"] = {{"mean", stats.solve_ms_mean()},
                              {"median", stats.solve_ms_quantile(0.5)},
                              {"p99", stats.solve_ms_quantile(0.99)},
@@ -198,7 +201,44 @@ int main(int argc, char** argv) {
   summary["observer_rel_rms_error"] = stats.observer_rel_rms_error();
   summary["realtime_factor"] = stats.realtime_factor();
   summary["simulated_time_s"] = stats.simulated_time;
-  summary["final_gap_to_target_m"] = run.surfaces.empty() ? 0.0 : gap_to_target(run.surfaces.back(), region);
+  summary["flow_limited_time_s"] = stats.flow_limited_time;
+  summary["final_gap_to_target_m"] = run.surfaces.empty() ? 0.0 : gap_to_target(run.surfaces.back(), scenario.task.terrain);
+  const ExcavationGoal& goal = run.goal;
+  io::Json departures = io::Json::array();
+  for (const auto& d : goal.departures) departures.push_back({d.first, d.second});
+  summary["goal"] = {{"target_fraction", goal.target_fraction},
+                     {"unreachable_area_m2", goal.unreachable_area},
+                     {"wall_area_m2", goal.wall_area},
+                     {"departures_m", departures},
+                     {"max_wall_slope_deg", options.goal.max_wall_slope * 180.0 / M_PI}};
+  const GoalGap final_gap = goal_gap(run.surfaces.back(), goal);
+  summary["final_gap_to_goal_m"] = {{"mean_abs", final_gap.mean_abs}, {"max_abs", final_gap.max_abs},
+                                    {"max_above", final_gap.max_above}, {"max_below", final_gap.max_below}};
+  summary["remaining_volume_m3"] = final_gap.remaining_area * model.geometry().bucket_width;
+  io::Json per_pass = io::Json::array();
+  for (const PassResult& p : run.passes) {
+    per_pass.push_back({{"volume_m3", p.volume},
+                        {"removed_m3", p.removed_volume},
+                        {"remaining_m3", p.remaining_volume},
+                        {"planned_m3", p.planned_volume},
+                        {"predicted_m3", p.predicted_volume},
+                        {"window_m", {p.window.x_lo, p.window.x_hi}},
+                        {"layer_depth_m", p.window.layer_depth},
+                        {"grading", p.window.grading},
+                        {"replans", p.replans},
+                        {"plan_time_s", p.plan_time},
+                        {"plan_status", nlp::to_string(p.plan.status)},
+                        {"gap_m", {{"mean_abs", p.gap.mean_abs}, {"max_abs", p.gap.max_abs},
+                                   {"max_above", p.gap.max_above}, {"max_below", p.gap.max_below}}},
+                        {"max_violation", families(p.stats.max_violation)},
+                        {"max_solver_violation", families(p.stats.max_solver_violation)},
+                        {"max_applied_violation", families(p.stats.max_applied_violation)},
+                        {"tip_rms_error_m", p.stats.tip_rms_error()},
+                        {"flow_limited_time_s", p.stats.flow_limited_time},
+                        {"start_time_s", p.start_time},
+                        {"end_time_s", p.end_time}});
+  }
+  summary["per_pass"] = per_pass;
   cli::open_out(dir + "summary.json") << summary.dump(2) << '\n';
   return run.ok() ? 0 : 1;
 }

@@ -21,7 +21,7 @@
 // not pass (replay: excaplan_sim --scenario DIR/scenarios/<index>.json --out OUT), with the
 // worker's output in DIR/logs/<index>.txt.
 //
-// A scenario passes when its status is ok or target_reached (every limit held to 1e-3: a run
+// A scenario passes when its status is max_passes (its passes ran) or target_reached (every limit held to 1e-3: a run
 // beyond a limit ends limits_exceeded), with no NaN and no chatter, i.e. no applied force that
 // goes from one of its limits to the opposite one within 0.1 s. A row whose status says ok
 // while a violation column exceeds 1e-3 is flagged "ok_beyond_limits" (a library bug).
@@ -238,9 +238,10 @@ bool finite_log(const std::vector<ClosedLoopSample>& log) {
 
 /// The reason column: a short, countable form of why a run did not pass.
 std::string reason_of(const ExcavationResult& run) {
-  if (run.status == "plan_failed")
+  if (run.status == ExcavationStatus::plan_failed)
     return run.passes.empty() ? "global plan" : std::string("global plan ") + nlp::to_string(run.passes.back().plan.status);
-  if (run.status != "limits_exceeded") return run.status == "plant_failed" ? "plant rejected a command" : "";
+  if (run.status != ExcavationStatus::limits_exceeded)
+    return run.status == ExcavationStatus::plant_failed ? "plant rejected a command" : "";
   std::string out;
   const auto add = [&](const char* kind, const local::FamilyViolation& v) {
     for (int f = 0; f < 4; ++f)
@@ -276,7 +277,7 @@ int run_worker(const std::string& scenario_path, const std::string& result_path,
     if (w.budget_ms >= 0.0) options.loop.local.max_time = 1e-3 * w.budget_ms;
     const ExcavationResult run = simulate_excavation(model, scenario.task, options);
     const ClosedLoopStats& st = run.stats;
-    r["status"] = run.status;
+    r["status"] = to_string(run.status);
     r["reason"] = reason_of(run);
     r["message"] = run.message;
     if (!run.passes.empty()) {
@@ -322,7 +323,7 @@ int run_worker(const std::string& scenario_path, const std::string& result_path,
 void derive(Row& r) {
   const std::string& status = r["status"];
   std::string flag;
-  const bool ok = status == "ok" || status == "target_reached";
+  const bool ok = status == "max_passes" || status == "target_reached";
   if (ok) {
     double worst = 0.0;
     for (const char* kind : {"plan", "applied"})

@@ -55,7 +55,7 @@ if(EXCAPLAN_BUILD_TESTS)
   set(_sim_out ${PROJECT_BINARY_DIR}/examples_out/sim_shallow_one_pass)
   add_test(NAME examples/sim_shallow_one_pass
     COMMAND ${CMAKE_COMMAND} -DOUT=${_sim_out} "-DFILES=summary.json;log.csv;terrain.csv"
-            -DMATCH_FILE=summary.json "-DMATCH=\"status\": \"(ok|target_reached)\""
+            -DMATCH_FILE=summary.json "-DMATCH=\"status\": \"(max_passes|target_reached)\""
             -P ${CMAKE_CURRENT_SOURCE_DIR}/run_and_check.cmake --
             $<TARGET_FILE:excaplan_sim> --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json
             --passes 1 --out ${_sim_out})

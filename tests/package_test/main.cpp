@@ -32,7 +32,7 @@ int main(int argc, char** argv) {
   ExcavationOptions options;
   options.keep_log = false;
   const ExcavationResult run = simulate_excavation(machine, scenario.task, options);
-  std::cout << "package_consumer: round trip " << round_trip << ", closed loop " << run.status << ", tip RMS "
+  std::cout << "package_consumer: round trip " << round_trip << ", closed loop " << to_string(run.status) << ", tip RMS "
             << run.stats.tip_rms_error() << " m\n";
   return round_trip < 1e-10 && run.ok() && run.stats.tip_rms_error() < 0.05 ? 0 : 1;
 }

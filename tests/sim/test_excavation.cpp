@@ -37,6 +37,7 @@ std::string scenario_file(const std::string& name) {
 ExcavationOptions deterministic_options(const io::Scenario& sc) {
   ExcavationOptions o;
   o.passes = 1;
+  o.pass_planning = false;  // the paper's single dig over the whole region
   o.backend = nlp::Backend::ipopt;
   o.loop.dt_plant = sc.sim.dt_plant;
   o.loop.dt_mpc = sc.sim.dt_mpc;
@@ -107,11 +108,11 @@ TEST_CASE("excavation: one pass of each shipped scenario meets the issue's thres
   const Model model(sc.machine);
   const ExcavationOptions options = deterministic_options(sc);
   const ExcavationResult run = simulate_excavation(model, sc.task, options);
-  INFO(run.status << ": " << run.message);
+  INFO(to_string(run.status) << ": " << run.message);
   // A run beyond a limit says so. The deep pass's one exceedance is the plant's measured pump
   // flow when the soil lets go at the end of the dig (2.4 %: the simulated pumps do not limit
   // the flow yet); every plan, and every applied force and power, stays within 1e-3.
-  REQUIRE((run.ok() || run.status == "limits_exceeded"));
+  REQUIRE((run.ok() || run.status == ExcavationStatus::limits_exceeded));
   REQUIRE(run.passes.size() == 1);
   const ClosedLoopStats& st = run.stats;
   CHECK(st.plant_failures == 0);
@@ -134,7 +135,7 @@ TEST_CASE("excavation: one pass of each shipped scenario meets the issue's thres
   const HeightProfile& before = run.surfaces[0];
   const double cut = model.geometry().bucket_width * before.volume_between(run.surfaces[1], before.x_start(), before.x_end());
   CHECK(cut >= run.total_volume() - 1e-9);
-  CHECK(run.passes[0].gap_after > 0.0);  // one pass reaches neither target
+  CHECK(run.passes[0].gap.max_above > 0.0);  // one pass reaches neither target
   CHECK(run.log.size() == std::size_t(st.plant_steps));
   bool all_finite = finite(st);
   for (const ClosedLoopSample& s : run.log) all_finite = all_finite && finite(s);
@@ -148,7 +149,7 @@ TEST_CASE("excavation: the closed-loop log obeys the plant dynamics, M_0 qddot +
   ExcavationOptions options = deterministic_options(sc);
   options.loop.log_every = 1;  // consecutive rows are consecutive plant steps
   const ExcavationResult run = simulate_excavation(model, sc.task, options);
-  REQUIRE((run.ok() || run.status == "limits_exceeded"));
+  REQUIRE((run.ok() || run.status == ExcavationStatus::limits_exceeded));
   REQUIRE(run.log.size() > 1000);
   for (std::size_t k = 0; k + 1 < run.log.size(); ++k) REQUIRE(run.log[k + 1].t - run.log[k].t == Approx(sc.sim.dt_plant));
 

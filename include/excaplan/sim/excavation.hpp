@@ -1,14 +1,17 @@
 #pragma once
 /// @file excavation.hpp
-/// @brief Dig cycles end to end (paper section V, SPEC §4 and §8): for each pass, the global
-///        plan on the current surface, then the closed loop of Fig. 2 along it; after the pass
-///        the bucket is emptied at the dump pose, the cut surface is refit as a polynomial and
-///        the next pass starts from where the machine stands — until the target is reached or
-///        the passes run out (the paper says deep targets are reached by repetition).
+/// @brief Excavation to a target, pass after pass (paper section V: deep targets are reached
+///        by repetition): for each pass a window and layer of the material left above the
+///        achievable goal, the global plan on the ground as the plant has cut it, the closed
+///        loop of Fig. 2 along it, the bucket emptied at the dump pose outside the dig region.
+///        docs/excavation.md describes the choices.
 
+#include "excaplan/env/height_profile.hpp"
 #include "excaplan/env/terrain.hpp"
 #include "excaplan/global/global_planner.hpp"
 #include "excaplan/sim/closed_loop.hpp"
+#include "excaplan/sim/excavation_goal.hpp"
+#include "excaplan/sim/pass_planner.hpp"
 #include "excaplan/sim/plant.hpp"
 
 #include <functional>
@@ -17,60 +20,95 @@
 
 namespace excaplan {
 
+/// @brief How an excavation run ended.
+enum class ExcavationStatus {
+  target_reached,   ///< soil left above the goal < remaining_fraction of a bucket, every point within grade_tolerance
+  stalled,          ///< two passes in a row each removed < stall_fraction of a bucket
+  max_passes,       ///< the passes asked for ran out first
+  plan_failed,      ///< a global plan failed (`message` says which phase and why)
+  plant_failed,     ///< the plant rejected a command
+  limits_exceeded,  ///< a returned local plan, the applied input or the measured state beyond a limit by > 1e-3
+};
+
+/// @brief "target_reached", "stalled", …
+const char* to_string(ExcavationStatus status) noexcept;
+
 /// @brief Settings of simulate_excavation().
 struct ExcavationOptions {
+  /// Passes to run; 0: until target_reached or stalled, at most max_auto_passes.
   int passes = 1;
+  int max_auto_passes = 60;
   nlp::Backend backend = nlp::Backend::ipopt;
   global::GlobalPlannerOptions planner{};
   ClosedLoopOptions loop{};
   PlantOptions plant{};
-  double settle_time = 1.0;        ///< closed loop kept running after the global plan ends, s
-  double target_tolerance = 0.05;  ///< the target counts as reached within this height, m
-  int refit_degree = 6;            ///< degree of the polynomial refit of the cut surface
-  double terrain_spacing = 0.02;   ///< grid of the plant's height profile, m
-  bool keep_log = true;            ///< keep every ClosedLoopSample (one per log_every plant steps)
+  ExcavationGoalOptions goal{};
+  PassPlannerOptions pass{};
+  /// false: every pass plans on the whole dig region down to the target, as the paper's single
+  /// dig does (the first pass on the task's own terrain, later ones on the ground as cut).
+  bool pass_planning = true;
+  double settle_time = 1.0;         ///< closed loop kept running after the global plan ends, s
+  double grade_tolerance = 0.10;    ///< target_reached: every point within this of the goal, m
+  double remaining_fraction = 0.05; ///< target_reached: soil above the goal below this × V_max
+  double stall_fraction = 0.10;     ///< a pass removing less than this × V_max counts toward stalled
+  /// Re-plan (once, on a finer height field) when the plan's swept volume and the one its path
+  /// cuts from the real ground differ by more than this fraction.
+  double volume_check = 0.10;
+  double terrain_spacing = 0.02;    ///< grid of the plant's height profile, m
+  bool keep_log = true;             ///< keep every ClosedLoopSample (one per log_every plant steps)
+
+  /// @throws excaplan::invalid_argument naming the first bad option.
+  void check() const;
 };
 
 /// @brief One pass.
 struct PassResult {
   global::GlobalPlan plan;  ///< the global plan it followed
-  double volume = 0.0;      ///< soil in the bucket at the end of the pass, m³
-  double gap_after = 0.0;   ///< largest height of the surface above the target after it, m
-  double start_time = 0.0;  ///< plan clock at its start, s
+  PassWindow window;        ///< where and how deep it dug
+  int replans = 0;          ///< re-plans after the volume check
+  double plan_time = 0.0;   ///< wall-clock time of its global plans (re-plans included), s
+  /// The plan's swept volume, and what its tip path cuts from the real ground (capped at the
+  /// bucket's capacity), m³.
+  double planned_volume = 0.0, predicted_volume = 0.0;
+  double volume = 0.0;          ///< soil in the bucket at the end of the pass (dumped), m³
+  double removed_volume = 0.0;  ///< the ground's loss of volume in this pass, m³
+  double remaining_volume = 0.0;  ///< soil left above the goal after it, m³
+  GoalGap gap;                  ///< the ground against the goal after it
+  double start_time = 0.0, end_time = 0.0;  ///< plan clock, s
+  ClosedLoopStats stats;        ///< the closed loop of this pass
 };
 
 /// @brief The whole run.
 struct ExcavationResult {
-  /// ok, target_reached, plan_failed, plant_failed, limits_exceeded (a returned local plan,
-  /// or the applied input or the measured state, beyond a limit by more than 1e-3: `message`
-  /// says which, when and why)
-  std::string status = "ok";
+  ExcavationStatus status = ExcavationStatus::max_passes;
   std::string message;
+  ExcavationGoal goal;  ///< the achievable goal of the first ground
   std::vector<PassResult> passes;
-  ClosedLoopStats stats;
+  ClosedLoopStats stats;  ///< every pass's closed loop
   std::vector<ClosedLoopSample> log;
-  std::vector<int> log_pass;               ///< pass of each log sample (1-based)
-  std::vector<HeightProfile> surfaces;     ///< the plant's surface before the first pass and after each
-  double total_volume() const;
-  bool ok() const { return status == "ok" || status == "target_reached"; }
+  std::vector<int> log_pass;            ///< pass of each log sample (1-based)
+  std::vector<HeightProfile> surfaces;  ///< the plant's ground before the first pass and after each
+  /// Soil balance over the run, m³: ground + bucket + dumped, after minus before (0 up to rounding).
+  double volume_balance = 0.0;
+  double total_volume() const;  ///< dumped, m³
+  bool ok() const noexcept {
+    return status == ExcavationStatus::target_reached || status == ExcavationStatus::max_passes;
+  }
 };
 
 /// @brief Largest height of `surface` above the target over the region (0 when reached).
 double gap_to_target(const HeightProfile& surface, const Terrain& terrain);
-
-/// @brief The surface of `profile` over the task's region as a polynomial for the next plan:
-///        a least-squares fit raised to at most 1 cm below the profile (so the next plan never
-///        meets more soil than it planned for: a fit below the surface made the machine cut
-///        deeper than its plan, beyond its force limits, and stall), and raised further where
-///        it would dip below the target (the planner requires z_target <= z_surf). The price is
-///        air: a degree-6 polynomial cannot follow a trench, so later passes fill less.
-Terrain refit_terrain(const HeightProfile& profile, const Terrain& region, int degree);
 
 /// @brief Runs the passes (file comment). Called once per finished pass, `on_pass` may report
 ///        progress. Planning failures come back in the status; bad set-up throws.
 ExcavationResult simulate_excavation(const Model& model, const global::GlobalTask& first_task,
                                      const ExcavationOptions& options,
                                      const std::function<void(const PassResult&, int)>& on_pass = {});
+
+namespace detail {
+/// @brief Adds a pass's statistics to the run's.
+void merge_stats(ClosedLoopStats& total, const ClosedLoopStats& pass);
+}  // namespace detail
 
 }  // namespace excaplan
 

@@ -4,14 +4,45 @@
 ///        src/sim/excavation.cpp into excaplan::compiled otherwise).
 #include "excaplan/sim/excavation.hpp"
 
+#include "excaplan/env/height_field.hpp"
 #include "excaplan/trajectory/global_reference.hpp"
 
 #include <algorithm>
+#include <limits>
 #include <memory>
 #include <string>
 #include <utility>
 
 namespace excaplan {
+
+EXCAPLAN_INLINE const char* to_string(ExcavationStatus status) noexcept {
+  switch (status) {
+    case ExcavationStatus::target_reached: return "target_reached";
+    case ExcavationStatus::stalled: return "stalled";
+    case ExcavationStatus::max_passes: return "max_passes";
+    case ExcavationStatus::plan_failed: return "plan_failed";
+    case ExcavationStatus::plant_failed: return "plant_failed";
+    case ExcavationStatus::limits_exceeded: return "limits_exceeded";
+  }
+  return "unknown";
+}
+
+EXCAPLAN_INLINE void ExcavationOptions::check() const {
+  const auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  const auto non_negative = [](double v) { return std::isfinite(v) && v >= 0.0; };
+  if (passes < 0 || passes > 10000) detail::raise("ExcavationOptions: passes must lie in [0, 10000] (0: until done)");
+  if (max_auto_passes < 1 || max_auto_passes > 10000)
+    detail::raise("ExcavationOptions: max_auto_passes must lie in [1, 10000]");
+  if (!non_negative(settle_time)) detail::raise("ExcavationOptions: settle_time must be non-negative");
+  if (!positive(grade_tolerance)) detail::raise("ExcavationOptions: grade_tolerance must be positive");
+  if (!non_negative(remaining_fraction)) detail::raise("ExcavationOptions: remaining_fraction must be non-negative");
+  if (!non_negative(stall_fraction)) detail::raise("ExcavationOptions: stall_fraction must be non-negative");
+  if (!positive(volume_check)) detail::raise("ExcavationOptions: volume_check must be positive");
+  if (!(positive(terrain_spacing) && terrain_spacing >= 1e-3))
+    detail::raise("ExcavationOptions: terrain_spacing must be at least 1 mm");
+  goal.check();
+  pass.check();
+}
 
 EXCAPLAN_INLINE double ExcavationResult::total_volume() const {
   double v = 0.0;
@@ -28,42 +59,151 @@ EXCAPLAN_INLINE double gap_to_target(const HeightProfile& surface, const Terrain
   return gap;
 }
 
-EXCAPLAN_INLINE Terrain refit_terrain(const HeightProfile& profile, const Terrain& region, int degree) {
-  const PolynomialFit fit = profile.to_polynomial_fit(degree, region.x_min, region.x_max);
-  Polynomial surface = fit.raised(0.01);
-  double lift = 0.0;
-  for (int i = 0; i <= 400; ++i) {
-    const double x = region.x_min + (region.x_max - region.x_min) * i / 400.0;
-    lift = std::max(lift, region.target.value(x) - surface.value(x));
-  }
-  if (lift > 0.0) {
-    Eigen::VectorXd c = surface.coefficients();
-    c(0) += lift + 1e-6;
-    surface = Polynomial(c, "surface");
-  }
-  return Terrain(surface, region.target, region.x_min, region.x_max);
+namespace detail {
+
+EXCAPLAN_INLINE void merge_stats(ClosedLoopStats& total, const ClosedLoopStats& pass) {
+  total.mpc_solve_ms.insert(total.mpc_solve_ms.end(), pass.mpc_solve_ms.begin(), pass.mpc_solve_ms.end());
+  total.mpc_iterations.insert(total.mpc_iterations.end(), pass.mpc_iterations.begin(), pass.mpc_iterations.end());
+  total.max_violation.merge(pass.max_violation);
+  total.max_solver_violation.merge(pass.max_solver_violation);
+  total.max_applied_violation.merge(pass.max_applied_violation);
+  if (std::isnan(total.plan_exceeded_at)) total.plan_exceeded_at = pass.plan_exceeded_at;
+  if (std::isnan(total.applied_exceeded_at)) total.applied_exceeded_at = pass.applied_exceeded_at;
+  total.mpc_calls += pass.mpc_calls;
+  total.mpc_not_solved += pass.mpc_not_solved;
+  total.filtered_plans += pass.filtered_plans;
+  total.filtered_stages += pass.filtered_stages;
+  total.infeasible_stages += pass.infeasible_stages;
+  total.max_filter_change = std::max(total.max_filter_change, pass.max_filter_change);
+  total.mpc_unusable += pass.mpc_unusable;
+  total.plant_steps += pass.plant_steps;
+  total.saturated_steps += pass.saturated_steps;
+  total.flow_limited_time += pass.flow_limited_time;
+  total.tip_square_error_sum += pass.tip_square_error_sum;
+  total.tip_samples += pass.tip_samples;
+  total.observer_error_square_sum += pass.observer_error_square_sum;
+  total.disturbance_square_sum += pass.disturbance_square_sum;
+  total.simulated_time += pass.simulated_time;
+  total.wall_time += pass.wall_time;
+  total.plant_failures += pass.plant_failures;
 }
+
+// Ground + bucket + dumped, m³ (the plant's profile over its whole grid).
+EXCAPLAN_INLINE double soil_total(const Plant& plant, double width) {
+  const HeightProfile& g = plant.terrain();
+  return width * g.integral(g.x_start(), g.x_end()) + plant.payload_volume() + plant.soil_ledger().dumped;
+}
+
+// What the dig's tip path cuts from `ground`, m³ (capped at the plan's capacity).
+EXCAPLAN_INLINE double cut_volume(HeightProfile ground, const global::DigPlan& dig, double width) {
+  Eigen::Matrix2Xd path(2, Eigen::Index(dig.tip.size()));
+  for (size_t k = 0; k < dig.tip.size(); ++k) path.col(Eigen::Index(k)) = dig.tip[k].head<2>();
+  return width * ground.cut(path);
+}
+
+// The ground as cut over the whole region, with the target kept at least 1 mm below it.
+EXCAPLAN_INLINE Terrain whole_region(const HeightProfile& ground, const Terrain& region, double spacing) {
+  const HeightField surface = HeightField::resample(ground, region.x_min, region.x_max, spacing);
+  Eigen::VectorXd floor(surface.size());
+  for (Eigen::Index i = 0; i < floor.size(); ++i)
+    floor(i) = std::min(region.target_height(surface.knots()(i)), surface.heights()(i) - 1e-3);
+  Terrain t;
+  t.surface = surface;
+  t.target = HeightField(surface.knots(), floor, "target");
+  t.x_min = region.x_min;
+  t.x_max = region.x_max;
+  const double gap = t.smallest_gap().second;
+  if (gap < 0.0) t.target = HeightField(surface.knots(), floor.array() - (2.0 * -gap + 1e-3), "target");
+  t.check();
+  return t;
+}
+
+}  // namespace detail
 
 EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const global::GlobalTask& first_task,
                                                      const ExcavationOptions& options,
                                                      const std::function<void(const PassResult&, int)>& on_pass) {
+  options.check();
   ExcavationResult result;
   const Terrain& region = first_task.terrain;
+  const double width = model.geometry().bucket_width;
+  const double v_max = model.parameters().bucket_capacity.volume_max;
   const double x_lo = std::min(0.0, region.x_min - 1.0), x_hi = std::max(12.0, region.x_max + 1.0);
   Plant plant(model, region.surface.to_profile(x_lo, x_hi, options.terrain_spacing), options.plant,
               first_task.start_q_theta);
   result.surfaces.push_back(plant.terrain());
+  result.goal = achievable_goal(model, region, plant.terrain(), first_task.swing_dig, options.goal);
+  const double soil_before = detail::soil_total(plant, width);
+
   global::GlobalTask task = first_task;
   const global::GlobalPlanner planner(model, options.planner);
   std::unique_ptr<GlobalReference> reference;
   std::unique_ptr<ClosedLoop> loop;
+  const int pass_limit = options.passes > 0 ? options.passes : options.max_auto_passes;
+  int small_passes = 0;
   double t = 0.0;
-  for (int pass = 1; pass <= options.passes; ++pass) {
+  bool done = false;
+  for (int pass = 1; pass <= pass_limit && !done; ++pass) {
     PassResult r;
     r.start_time = t;
+    Terrain pass_terrain;
+    if (!options.pass_planning) {
+      pass_terrain = pass == 1 ? region : detail::whole_region(plant.terrain(), region, options.pass.spacing);
+      r.window.x_lo = region.x_min;
+      r.window.x_hi = region.x_max;
+      r.window.layer_depth = std::numeric_limits<double>::infinity();
+    } else if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, r.window, pass_terrain)) {
+      // Nothing thicker than done_tolerance is left above the goal; only over-digging can
+      // still put the grade out of tolerance, and no pass can fill it.
+      const GoalGap gap = goal_gap(plant.terrain(), result.goal);
+      if (gap.max_abs <= options.grade_tolerance) {
+        result.status = ExcavationStatus::target_reached;
+      } else {
+        result.status = ExcavationStatus::stalled;
+        result.message = "no soil is left above the goal, but the ground lies " + detail::format_number(gap.max_below) +
+                         " m below it at worst (dug too deep)";
+      }
+      break;
+    }
+    task.terrain = pass_terrain;
+    task.start_q_theta = plant.q_theta();
     r.plan = planner.plan(task, options.backend);
+    r.plan_time = r.plan.plan_time;
+    // The plan's volume against what its path cuts from the real ground.
+    const auto volume_agrees = [&]() {
+      r.planned_volume = r.plan.swept_volume;
+      r.predicted_volume = std::min(detail::cut_volume(plant.terrain(), r.plan.dig, width), r.plan.capacity);
+      const double reference_volume = std::max(std::min(r.planned_volume, r.plan.capacity), 1e-9);
+      return std::abs(r.predicted_volume - reference_volume) <= options.volume_check * reference_volume;
+    };
+    const auto succeeded = [](const global::GlobalPlan& g) { return g.success() && g.has_trajectory; };
+    // Re-plans: on a finer height field when the volumes disagree; without the overlap and on a
+    // coarser, smoother one when the plan failed.
+    const auto replan = [&](const PassPlannerOptions& po) {
+      PassWindow w;
+      if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain)) return;
+      task.terrain = pass_terrain;
+      global::GlobalPlan again = planner.plan(task, options.backend);
+      r.plan_time += again.plan_time;
+      ++r.replans;
+      if (succeeded(again) || !succeeded(r.plan)) {
+        r.plan = std::move(again);
+        r.window = w;
+      }
+    };
+    if (succeeded(r.plan) && !volume_agrees() && options.pass_planning) {
+      PassPlannerOptions finer = options.pass;
+      finer.spacing = std::min(finer.spacing, options.terrain_spacing);
+      replan(finer);
+    } else if (!succeeded(r.plan) && options.pass_planning) {
+      PassPlannerOptions plain = options.pass;
+      plain.overlap = 0.0;
+      plain.spacing = std::max(plain.spacing, 0.1);
+      replan(plain);
+    }
+    if (succeeded(r.plan)) volume_agrees();
     if (!r.plan.success() || !r.plan.has_trajectory) {
-      result.status = "plan_failed";
+      result.status = ExcavationStatus::plan_failed;
       result.message = "pass " + std::to_string(pass) + ": " + nlp::to_string(r.plan.status) + ": " + r.plan.message;
       result.passes.push_back(std::move(r));
       break;
@@ -78,37 +218,47 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       loop->restart(t);
     }
     reference = std::move(next_reference);
-    const std::size_t log_start = result.log.size();
-    loop->run(t + p.plan.trajectory.duration() + options.settle_time, result.stats,
+    const double ground_before = width * plant.terrain().integral(plant.terrain().x_start(), plant.terrain().x_end());
+    loop->run(t + p.plan.trajectory.duration() + options.settle_time, p.stats,
               options.keep_log ? &result.log : nullptr);
     result.log_pass.resize(result.log.size(), pass);
-    (void)log_start;
+    detail::merge_stats(result.stats, p.stats);
     t = loop->time();
-    p.volume = plant.payload_volume();
+    p.end_time = t;
     plant.commit_cut();
-    plant.set_payload_volume(0.0);  // dumped
+    p.volume = plant.dump_payload();  // at the dump pose, outside the dig region
+    p.removed_volume = ground_before - width * plant.terrain().integral(plant.terrain().x_start(), plant.terrain().x_end());
     result.surfaces.push_back(plant.terrain());
-    p.gap_after = gap_to_target(plant.terrain(), region);
+    p.gap = goal_gap(plant.terrain(), result.goal);
+    p.remaining_volume = width * p.gap.remaining_area;
     if (on_pass) on_pass(p, pass);
-    if (result.stats.plant_failures > 0) {
-      result.status = "plant_failed";
+    if (p.stats.plant_failures > 0) {
+      result.status = ExcavationStatus::plant_failed;
       result.message = "the plant rejected a command in pass " + std::to_string(pass);
       break;
     }
-    if (p.gap_after <= options.target_tolerance) {
-      result.status = "target_reached";
-      break;
+    if (p.remaining_volume < options.remaining_fraction * v_max && p.gap.max_abs <= options.grade_tolerance) {
+      result.status = ExcavationStatus::target_reached;
+      done = true;
+    } else if (p.removed_volume < options.stall_fraction * v_max) {
+      if (++small_passes >= 2) {
+        result.status = ExcavationStatus::stalled;
+        result.message = "passes " + std::to_string(pass - 1) + " and " + std::to_string(pass) + " each removed less than " +
+                         detail::format_number(options.stall_fraction) + " of a bucket";
+        done = true;
+      }
+    } else {
+      small_passes = 0;
     }
-    if (pass == options.passes) break;
-    task.start_q_theta = plant.q_theta();
-    task.terrain = refit_terrain(plant.terrain(), region, options.refit_degree);
+    if (!done && pass == pass_limit) result.status = ExcavationStatus::max_passes;
   }
+  result.volume_balance = detail::soil_total(plant, width) - soil_before;
   // A run that exceeded a limit does not say ok, whatever else it reached.
   if (result.ok()) {
     const std::string limits = result.stats.limit_report(ClosedLoop::kLimitTolerance);
     if (!limits.empty()) {
-      result.message = (result.status == "target_reached" ? "target reached, but " : "") + limits;
-      result.status = "limits_exceeded";
+      result.message = (result.status == ExcavationStatus::target_reached ? "target reached, but " : "") + limits;
+      result.status = ExcavationStatus::limits_exceeded;
     }
   }
   return result;

@@ -1,0 +1,62 @@
+#pragma once
+/// @file pass_planner.hpp
+/// @brief The next pass of a multi-pass excavation: its dig window and layer from the material
+///        left above the achievable goal, as the terrain the dig NLP plans on
+///        (docs/excavation.md).
+
+#include "excaplan/common.hpp"
+#include "excaplan/env/height_profile.hpp"
+#include "excaplan/env/terrain.hpp"
+#include "excaplan/sim/excavation_goal.hpp"
+
+namespace excaplan {
+
+/// @brief Settings of plan_next_pass().
+struct PassPlannerOptions {
+  double layer_depth = 0.6;      ///< a pass cuts at most this far below the current ground, m
+  /// A window holds fill × V_max of material: less than a bucket, because the bucket holds less
+  /// than V_max until it curls at the end of the cut and the excess spills.
+  double fill = 0.85;
+  double done_tolerance = 0.03;  ///< soil thinner than this above the goal is left alone, m
+  /// A window whose material is nowhere thicker than this is cut down to the goal itself (the
+  /// grading pass), m.
+  double grading_depth = 0.25;
+  /// Layers other than the grading pass stop this far above the goal, m: the timed reference
+  /// between the dig's waypoints, and the tracking, can cut deeper than the waypoints.
+  double floor_margin = 0.1;
+  double grading_margin = 0.0;   ///< the grading pass stops this far above the goal, m
+  double min_window = 0.8;       ///< shortest window, m
+  /// Longest window, m: over a longer cut the dig NLP's waypoints are too sparse for the timed
+  /// reference between them to stay on a thin layer.
+  double max_window = 2.5;
+  double grading_window = 1.8;  ///< longest window of a grading pass, m (see max_window)
+  double overlap = 0.5;     ///< a window reaches this far back over the ground already cut, m
+  double spacing = 0.05;    ///< knots of the pass terrain's height fields, m
+
+  /// @throws excaplan::invalid_argument naming the first bad option.
+  void check() const;
+};
+
+/// @brief One pass's window.
+struct PassWindow {
+  double x_lo = 0.0, x_hi = 0.0;  ///< the pass's dig region, m
+  double layer_depth = 0.0;       ///< its layer cap, m
+  bool grading = false;           ///< the floor is the goal over the whole window
+  double area = 0.0;              ///< ∫ (ground − floor) dx over the window, m² (× width: m³)
+};
+
+/// @brief Chooses the next pass: layers from the far end of the region toward the cabin, each
+///        window holding about one bucket of the thickest material left. `terrain` becomes the
+///        pass's terrain: surface the ground, target the layer floor max(goal, ground − depth),
+///        both as height fields over the window.
+/// @param capacity_area the bucket's V_max divided by its width, m²
+/// @return false (and leaves `window` and `terrain` alone) when no soil thicker than
+///         done_tolerance is left above the goal.
+bool plan_next_pass(const HeightProfile& ground, const ExcavationGoal& goal, double capacity_area,
+                    const PassPlannerOptions& options, PassWindow& window, Terrain& terrain);
+
+}  // namespace excaplan
+
+#if EXCAPLAN_HEADER_ONLY
+#include "excaplan/sim/pass_planner.hxx"
+#endif
