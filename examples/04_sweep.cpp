@@ -21,10 +21,11 @@
 // not pass (replay: excaplan_sim --scenario DIR/scenarios/<index>.json --out OUT), with the
 // worker's output in DIR/logs/<index>.txt.
 //
-// A scenario passes when its status is max_passes (its passes ran) or target_reached (every limit held to 1e-3: a run
-// beyond a limit ends limits_exceeded), with no NaN and no chatter, i.e. no applied force that
-// goes from one of its limits to the opposite one within 0.1 s. A row whose status says ok
-// while a violation column exceeds 1e-3 is flagged "ok_beyond_limits" (a library bug).
+// A scenario passes when its status is max_passes (its passes ran) or target_reached (every
+// limit held to 1e-3: a run beyond a limit ends limits_exceeded), with no NaN and no chatter,
+// i.e. no applied force that goes from one of its limits to the opposite one within 0.1 s. A
+// row whose status is one of those two while a violation column exceeds 1e-3 is flagged
+// "ok_beyond_limits" (a library bug).
 // Exit status: 0 the sweep ran (whatever the scenarios did), 1 it could not write its results,
 // 2 bad arguments.
 #include "cli_support.hpp"
@@ -597,7 +598,7 @@ int sweep(long count, std::uint64_t seed, int jobs, long shard_k, long shard_m, 
   head["shard"] = shard_m > 1 ? std::to_string(shard_k) + "/" + std::to_string(shard_m) : std::string("1/1");
   head["passes"] = w.passes;
   head["backend"] = w.backend;
-  head["pass_rule"] = "status ok or target_reached, no NaN, no chatter";
+  head["pass_rule"] = "status max_passes or target_reached, no NaN, no chatter";
   write_summary(dir, summarize(rows, head));
   std::cerr << "excaplan_sweep: " << rows.size() << " scenarios, results in " << dir << "summary.json\n";
   return 0;
@@ -669,7 +670,7 @@ int merge(const std::vector<std::string>& inputs, const std::string& out_dir) {
   head["merged_from"] = inputs;
   head["shards"] = shards;
   head["missing_indices"] = missing;
-  head["pass_rule"] = "status ok or target_reached, no NaN, no chatter";
+  head["pass_rule"] = "status max_passes or target_reached, no NaN, no chatter";
   write_summary(dir, summarize(rows, head));
   std::cerr << "excaplan_sweep: merged " << rows.size() << " scenarios from " << inputs.size() << " directories"
             << (missing.empty() ? "" : "; " + std::to_string(missing.size()) + " of the sweep's indices are missing")
