@@ -1,0 +1,225 @@
+// The achievable goal, the pass planner and multi-pass excavation (issue 11): the goal against
+// an independent inverse-kinematics check of the reach and the wall slope; the pass windows and
+// layer floors; a shallow trench dug pass after pass to the end with the soil balance, the
+// grade and every limit checked; stalled and max_passes forced.
+//
+// No wall clock: the global planner's NLPs have no time limit and the local planner runs on its
+// iteration budgets only.
+#include "support/model_fixtures.hpp"
+
+#include <excaplan/sim/excavation.hpp>
+#include <excaplan/sim/excavation_goal.hpp>
+#include <excaplan/sim/pass_planner.hpp>
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <limits>
+
+using namespace excaplan;
+using excaplan::test::default_model;
+
+namespace {
+
+HeightProfile flat_ground(double z = 0.0) { return HeightProfile(0.0, 0.02, Eigen::VectorXd::Constant(601, z)); }
+
+Terrain flat_task(double depth, double x_min, double x_max) {
+  return Terrain(Eigen::VectorXd::Zero(1), Eigen::VectorXd::Constant(1, -depth), x_min, x_max);
+}
+
+/// Whether some bucket angle puts the tip at [x, z] by inverse kinematics, in a digging pose
+/// (heel behind the tip and above a level cut line by sin(clearance) of the bottom's length).
+bool digging_pose_by_ik(const Model& m, double x, double z, double clearance) {
+  for (double theta = -M_PI; theta <= M_PI; theta += 0.005) {
+    const InverseKinematicsResult ik = m.inverse_kinematics(Eigen::Vector3d(x, z, theta), 0.0);
+    if (!ik.ok()) continue;
+    const ChainPose<double> p = chain_pose(m.geometry(), ik.q_theta);
+    const Eigen::Vector2d bottom = p.heel - p.tip;
+    if (bottom.x() > 0.0 && bottom.y() >= bottom.norm() * std::sin(clearance)) return true;
+  }
+  return false;
+}
+
+/// The settings of a deterministic multi-pass run.
+ExcavationOptions deterministic(int passes) {
+  ExcavationOptions o;
+  o.passes = passes;
+  o.keep_log = false;
+  o.loop.local.max_time = 0.0;
+  const double no_limit = std::numeric_limits<double>::infinity();
+  o.planner.dig.solver.max_time = no_limit;
+  o.planner.approach.solver.max_time = no_limit;
+  o.planner.carry.solver.max_time = no_limit;
+  return o;
+}
+
+global::GlobalTask shallow_trench_task() {
+  global::GlobalTask task;
+  task.terrain = flat_task(0.3, 7.6, 9.0);
+  task.start_q_theta << 1.2, -0.760963554, 2.096140432, -0.134390352;
+  return task;
+}
+
+}  // namespace
+
+TEST_CASE("goal: the target where a digging pose reaches it, walls at most the wall slope", "[excavation][goal]") {
+  const Model& m = default_model();
+  const HeightProfile ground = flat_ground();
+  ExcavationGoalOptions o;
+  const ExcavationGoal g = achievable_goal(m, flat_task(3.0, 4.5, 9.5), ground, 0.0, o);
+  const double drop = std::tan(o.max_wall_slope) * g.goal.spacing();
+  double steepest = 0.0;
+  for (Eigen::Index i = 0; i + 1 < g.goal.size(); ++i)
+    steepest = std::max(steepest, std::abs(g.goal.heights()(i + 1) - g.goal.heights()(i)));
+  CHECK(steepest <= drop + 1e-9);
+  for (Eigen::Index i = 0; i < g.goal.size(); ++i) {
+    const double x = g.goal.x_at(i), z = g.goal.heights()(i);
+    CHECK(z <= ground.height(x) + 1e-12);
+    CHECK(z >= g.target.heights()(i) - 1e-12);
+    // Independently of the stroke scan: where the reach raised the goal, inverse kinematics
+    // finds a digging pose at the goal and none at the target.
+    if (x > 4.5 && x < 9.5 && g.reach_floor(i) + o.reach_margin > g.target.heights()(i) + 0.05 &&
+        z == Approx(g.reach_floor(i) + o.reach_margin).margin(1e-12)) {
+      INFO("x = " << x);
+      CHECK(digging_pose_by_ik(m, x, z - 0.5 * o.reach_margin, o.digging_clearance));
+      CHECK_FALSE(digging_pose_by_ik(m, x, g.target.heights()(i), o.digging_clearance + 0.02));
+    }
+  }
+  // At z = -3 the far part of the region is beyond a digging pose: the goal departs there and
+  // at the near wall, and equals the target over most of the region.
+  REQUIRE_FALSE(g.departures.empty());
+  CHECK(g.unreachable_area > 0.05);
+  CHECK(g.target_fraction >= 0.6);
+  CHECK(g.height(7.0) == Approx(-3.0));
+  CHECK(g.height(9.45) > -2.0);
+}
+
+TEST_CASE("goal: a shallow target is reached everywhere but at the walls", "[excavation][goal]") {
+  const Model& m = default_model();
+  ExcavationGoalOptions o;
+  const ExcavationGoal g = achievable_goal(m, flat_task(0.4, 4.5, 9.5), flat_ground(), 0.0, o);
+  CHECK(g.unreachable_area == Approx(0.0).margin(1e-12));
+  CHECK(g.target_fraction >= 0.95);
+  // Each wall leaves the ground at the last node outside the region and falls at the wall slope
+  // until it meets the target; its area inside the region is that of the triangle there.
+  const auto check_walls = [&](const ExcavationGoal& goal, double slope) {
+    const double h = goal.goal.spacing(), s = std::tan(slope);
+    for (const double edge : {4.5 - h, 9.5 + h}) {
+      const double inward = edge < 7.0 ? 1.0 : -1.0;
+      for (double u = 0.0; u <= 0.4 / s - h; u += 0.2 * h) {
+        INFO("edge " << edge << ", " << u << " m inside");
+        CHECK(goal.height(edge + inward * u) == Approx(-s * u).margin(1e-9));
+      }
+    }
+    const double run_inside = 0.4 / s - h;  // the part of each wall inside [x_min, x_max]
+    const double triangle = 0.5 * run_inside * run_inside * s;
+    CHECK(goal.wall_area == Approx(2.0 * triangle).epsilon(0.15).margin(2e-3));
+  };
+  check_walls(g, o.max_wall_slope);
+  // Loose soil: a 35-degree wall takes more.
+  o.max_wall_slope = 35.0 * M_PI / 180.0;
+  const ExcavationGoal loose = achievable_goal(m, flat_task(0.4, 4.5, 9.5), flat_ground(), 0.0, o);
+  check_walls(loose, o.max_wall_slope);
+  CHECK(loose.wall_area > 5.0 * g.wall_area);
+  CHECK(loose.target_fraction < g.target_fraction);
+  // Bad options and a region off the ground are errors.
+  o.max_wall_slope = 2.0;
+  CHECK_THROWS_WITH(achievable_goal(m, flat_task(0.4, 4.5, 9.5), flat_ground(), 0.0, o), Catch::Contains("max_wall_slope"));
+  CHECK_THROWS_WITH(achievable_goal(m, flat_task(0.4, 4.5, 19.5), flat_ground(), 0.0, {}), Catch::Contains("outside the ground"));
+}
+
+TEST_CASE("pass planner: far-to-near windows of about one bucket, floors at the layer or the goal",
+          "[excavation][pass]") {
+  const Model& m = default_model();
+  const HeightProfile ground = flat_ground();
+  const ExcavationGoal g = achievable_goal(m, flat_task(1.5, 4.5, 9.5), ground, 0.0);
+  PassPlannerOptions o;
+  const double capacity_area = 1.27 / 1.4;
+  PassWindow w;
+  Terrain t;
+  REQUIRE(plan_next_pass(ground, g, capacity_area, o, w, t));
+  CHECK_NOTHROW(t.check());
+  CHECK(w.x_hi == Approx(g.departures.back().second).margin(0.06));  // starts at the far wall
+  CHECK_FALSE(w.grading);
+  CHECK(w.x_hi - w.x_lo <= o.max_window + 1e-9);
+  // The window holds about fill × V_max: a layer of layer_depth − floor_margin... as the floor says.
+  CHECK(w.area == Approx(std::max(t.surface.integral(w.x_lo, w.x_hi) - t.target.integral(w.x_lo, w.x_hi), 0.0)));
+  CHECK(w.area >= 0.8 * o.fill * capacity_area);
+  for (double x = w.x_lo; x <= w.x_hi; x += 0.01) {
+    const double expected = std::min(std::max(g.height(x) + o.floor_margin, -o.layer_depth), -1e-3);
+    CHECK(t.target.value(x) == Approx(expected).margin(0.02));
+  }
+  // Nothing left above the goal: no pass.
+  PassWindow none;
+  Terrain unused;
+  CHECK_FALSE(plan_next_pass(g.goal, g, capacity_area, o, none, unused));
+  // A thin layer left: the grading pass, floor on the goal, window no longer than grading_window.
+  Eigen::VectorXd thin = g.goal.heights();
+  for (Eigen::Index i = 0; i < thin.size(); ++i) thin(i) = std::min(0.0, thin(i) + 0.15);
+  const HeightProfile almost(g.goal.x_start(), g.goal.spacing(), thin);
+  REQUIRE(plan_next_pass(almost, g, capacity_area, o, w, t));
+  CHECK(w.grading);
+  CHECK(w.x_hi - w.x_lo <= o.grading_window + o.overlap + 1e-9);
+  CHECK(t.target.value(0.5 * (w.x_lo + w.x_hi)) == Approx(g.height(0.5 * (w.x_lo + w.x_hi))).margin(2e-3));
+  o.layer_depth = -1.0;
+  CHECK_THROWS_WITH(plan_next_pass(ground, g, capacity_area, o, w, t), Catch::Contains("layer_depth"));
+}
+
+TEST_CASE("excavation: a shallow trench dug pass after pass to the end", "[excavation][multipass]") {
+  const Model& m = default_model();
+  const global::GlobalTask task = shallow_trench_task();
+  ExcavationOptions options = deterministic(0);
+  options.pass.fill = 0.45;  // half a bucket per pass: several passes and a grading pass
+  const ExcavationResult run = simulate_excavation(m, task, options);
+  INFO(to_string(run.status) << ": " << run.message);
+  REQUIRE(run.passes.size() >= 1);
+  const double v_max = m.parameters().bucket_capacity.volume_max;
+  // Every run states how it ended; this one reaches the goal or says what stopped it.
+  CHECK((run.status == ExcavationStatus::target_reached || run.status == ExcavationStatus::stalled));
+  // The soil is conserved: ground + bucket + dumped, to rounding.
+  CHECK(std::abs(run.volume_balance) <= 1e-9);
+  double removed = 0.0;
+  for (const PassResult& p : run.passes) {
+    removed += p.removed_volume;
+    CHECK(p.stats.max_violation.max() <= 1e-3);
+    CHECK(p.stats.max_applied_violation.max() <= 1e-3);
+    CHECK(p.plan.success());
+    CHECK(p.window.x_lo >= task.terrain.x_min - 1e-9);
+    CHECK(p.window.x_hi <= task.terrain.x_max + 1e-9);
+  }
+  CHECK(removed == Approx(run.total_volume()).margin(1e-9));  // what left the ground was dumped
+  const GoalGap gap = goal_gap(run.surfaces.back(), run.goal);
+  CHECK(gap.remaining_area * m.geometry().bucket_width <= 0.05 * v_max + 1e-9);
+  CHECK(gap.max_above <= 0.05);
+  CHECK(gap.mean_abs <= 0.06);
+  CHECK(run.passes.size() >= 2);
+  CHECK(run.passes.size() <= 5);
+}
+
+TEST_CASE("excavation: max_passes and stalled are reported", "[excavation][multipass]") {
+  const Model& m = default_model();
+  global::GlobalTask task = shallow_trench_task();
+  ExcavationOptions options = deterministic(1);
+  options.pass.fill = 0.3;
+  const ExcavationResult one = simulate_excavation(m, task, options);
+  CHECK(one.status == ExcavationStatus::max_passes);
+  CHECK(one.ok());
+  REQUIRE(one.passes.size() == 1);
+  CHECK(one.passes[0].remaining_volume > 0.05);
+  // Every pass "removes too little" when a pass must remove 100 buckets: stalled after two.
+  options = deterministic(5);
+  options.pass.fill = 0.3;
+  options.stall_fraction = 100.0;
+  const ExcavationResult stalled = simulate_excavation(m, task, options);
+  CHECK(stalled.status == ExcavationStatus::stalled);
+  CHECK(stalled.passes.size() == 2);
+  CHECK_THAT(stalled.message, Catch::Contains("passes 1 and 2"));
+  CHECK_FALSE(stalled.ok());
+  // Nothing to dig: reached before any pass.
+  task.terrain = flat_task(0.0, 6.5, 9.0);
+  const ExcavationResult nothing = simulate_excavation(m, task, deterministic(0));
+  CHECK(nothing.status == ExcavationStatus::target_reached);
+  CHECK(nothing.passes.empty());
+  options.passes = -1;
+  CHECK_THROWS_WITH(simulate_excavation(m, task, options), Catch::Contains("passes"));
+}
