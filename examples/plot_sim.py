@@ -8,7 +8,8 @@ Reads DIR/log.csv, DIR/terrain.csv and DIR/summary.json and writes
   DIR/tracking.png      cylinder lengths: local plan, global reference, measured (Fig. 7a/8a)
   DIR/limits.png        normalized inputs, power and pump flows against their limits (Fig. 7b-c)
   DIR/disturbance.png   estimated against modeled disturbance (Fig. 7d/8d)
-  DIR/terrain.png       the surface after each pass
+  DIR/terrain.png       the surface after each pass, the target and the achievable goal
+  DIR/terrain.gif       the passes one by one (with Pillow, when there are more than two)
 """
 import csv
 import json
@@ -138,22 +139,56 @@ def main():
     fig.savefig(os.path.join(out, "disturbance.png"), dpi=120)
     plt.close(fig)
 
-    # Terrain after each pass.
-    fig, ax = plt.subplots(figsize=(9, 3.5))
-    for p in passes:
+    # Terrain after each pass, against the target and the achievable goal.
+    goal0 = [z for z, q in zip(terrain.get("z_goal", terrain["z_target"]), terrain["pass"]) if int(q) == 0]
+
+    def profile(p):
         xs = [x for x, q in zip(terrain["x"], terrain["pass"]) if int(q) == p]
         zs = [z for z, q in zip(terrain["z_surface"], terrain["pass"]) if int(q) == p]
-        ax.plot(xs, zs, lw=1.2, label="initial" if p == 0 else f"after pass {p}")
-    ax.plot(xs0, zt0, "k--", lw=1, label="target")
-    ax.set_xlim(3, 11)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("z [m]")
-    ax.set_title(f"{title}: terrain after each pass")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+        return xs, zs
+
+    def frame(ax, upto):
+        for p in passes:
+            if p > upto:
+                break
+            xs, zs = profile(p)
+            last = p == upto
+            ax.plot(xs, zs, lw=1.8 if last or p == 0 else 0.8, color=None if last or p == 0 else "0.7",
+                    label="initial" if p == 0 else (f"after pass {p}" if last else None))
+        ax.plot(xs0, zt0, "k--", lw=1, label="target")
+        ax.plot(xs0, goal0, "r:", lw=1.2, label="achievable goal")
+        ax.set_xlim(3, 11)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("z [m]")
+        ax.set_title(f"{title}: terrain after {upto} pass{'es' if upto != 1 else ''}")
+        ax.legend(fontsize=8, loc="lower left")
+        ax.grid(alpha=0.3)
+
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    frame(ax, passes[-1])
     fig.tight_layout()
     fig.savefig(os.path.join(out, "terrain.png"), dpi=120)
     plt.close(fig)
+
+    # The passes as an animated GIF (Pillow), when there are several.
+    if len(passes) > 2:
+        try:
+            from matplotlib.animation import FuncAnimation, PillowWriter
+        except ImportError:
+            print("plot_sim.py: no Pillow, terrain.gif skipped", file=sys.stderr)
+        else:
+            fig, ax = plt.subplots(figsize=(9, 3.5))
+            lo = min(min(zt0), min(terrain["z_surface"])) - 0.2
+            hi = max(terrain["z_surface"]) + 0.3
+
+            def draw(i):
+                ax.clear()
+                frame(ax, passes[i])
+                ax.set_ylim(lo, hi)
+
+            anim = FuncAnimation(fig, draw, frames=len(passes))
+            anim.save(os.path.join(out, "terrain.gif"), writer=PillowWriter(fps=2), dpi=80)
+            plt.close(fig)
     return 0
 
 

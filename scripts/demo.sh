@@ -7,8 +7,9 @@ cd "$(dirname "$0")/.."
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "-DCMAKE_CXX_FLAGS_RELEASE=-O2 -DNDEBUG" -DEXCAPLAN_BUILD_TESTS=OFF -DEXCAPLAN_BUILD_BENCHMARKS=OFF
 cmake --build build -j"$(nproc)"
 
-# A failed step stops the demo. A closed loop that ran but exceeded a limit (exit 1, status
-# limits_exceeded in its summary) is reported and the demo goes on.
+# A failed step stops the demo. A closed loop that ran but exceeded a limit, or an excavation
+# that stalled before its goal (exit 1, status limits_exceeded or stalled in its summary, with
+# the reason), is reported and the demo goes on.
 run_sim() {  # run_sim OUT_DIR ARGS...
   local out=$1 rc=0
   shift
@@ -16,11 +17,11 @@ run_sim() {  # run_sim OUT_DIR ARGS...
   if [ "$rc" -ne 0 ]; then
     local status
     status=$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["status"])' "$out/summary.json" 2>/dev/null || echo none)
-    if [ "$status" != "limits_exceeded" ]; then
+    if [ "$status" != "limits_exceeded" ] && [ "$status" != "stalled" ]; then
       echo "demo: excaplan_sim failed (exit $rc, status $status)" >&2
       exit "$rc"
     fi
-    echo "   WARNING: $(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["message"])' "$out/summary.json")"
+    echo "   WARNING: $status: $(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["message"])' "$out/summary.json")"
   fi
 }
 
@@ -29,12 +30,12 @@ echo "== the default machine at the scenarios' start pose =="
 for scenario in shallow deep; do
   echo "== ${scenario}: global plan =="
   ./build/examples/excaplan_plan --scenario "examples/scenarios/${scenario}.json" --backend ipopt --out "out/${scenario}/plan"
-  echo "== ${scenario}: closed loop, one pass =="
-  run_sim "out/${scenario}/sim" --scenario "examples/scenarios/${scenario}.json" --passes 1
+  echo "== ${scenario}: closed loop, one pass over the whole region (the paper's single dig) =="
+  run_sim "out/${scenario}/sim" --scenario "examples/scenarios/${scenario}.json" --passes 1 --whole-region
   /usr/bin/python3 examples/plot_sim.py "out/${scenario}/sim"
   echo "   summary: out/${scenario}/sim/summary.json, figures: out/${scenario}/sim/*.png"
 done
-echo "== deep: four passes, re-planning on the cut surface =="
-run_sim out/deep/passes --scenario examples/scenarios/deep.json --passes 4
+echo "== deep: pass after pass to the achievable goal =="
+run_sim out/deep/passes --scenario examples/scenarios/deep.json --passes auto --log-every 50
 /usr/bin/python3 examples/plot_sim.py out/deep/passes
-echo "   summary: out/deep/passes/summary.json, terrain after each pass: out/deep/passes/terrain.png"
+echo "   summary: out/deep/passes/summary.json, terrain after each pass: out/deep/passes/terrain.png and terrain.gif"

@@ -11,7 +11,7 @@ packages=(
   nlohmann-json3-dev
   catch2
   libbenchmark-dev
-  python3-matplotlib python3-numpy
+  python3-matplotlib python3-numpy python3-pil
 )
 
 missing=()
