@@ -3,12 +3,14 @@
 // friction, FEE soil and payload, observer in the loop.
 //
 //   excaplan_sim --scenario FILE --out DIR [--passes N|auto] [--backend ipopt|nlopt] [--log-every K]
-//                [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region]
+//                [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region] [--deterministic]
 //
 // --mpc-budget-ms sets the local planner's wall-clock budget per solve (0: iterations only; the
 // default is LocalPlannerOptions::max_time);
 // --ideal-plant switches off friction, soil and payload (the nominal model is then exact);
 // --no-observer feeds zero instead of the disturbance estimate to the MPC and the controller;
+// --deterministic drops every wall-clock limit (the MPC runs on its iteration budgets, the
+// global planner's NLPs without a time limit), so that a run is the same on a loaded machine;
 // --whole-region plans every pass over the whole dig region down to the target, as the paper's
 // single dig does, instead of a window and layer of the material left.
 // Each pass digs a window and layer of the soil left above the achievable goal (the target
@@ -25,6 +27,7 @@
 #include "excaplan/io/scenario_json.hpp"
 #include "excaplan/sim/excavation.hpp"
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -53,7 +56,7 @@ int main(int argc, char** argv) {
   cli::program_name() = "excaplan_sim";
   std::string scenario_path, out_dir, backend_name = "ipopt";
   int passes = -1, log_every = 1;
-  bool ideal_plant = false, observer = true, whole_region = false;
+  bool ideal_plant = false, observer = true, whole_region = false, deterministic = false;
   double budget_ms = -1.0;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -78,7 +81,19 @@ int main(int argc, char** argv) {
       out_dir = value();
     } else if (arg == "--passes") {
       const std::string text = value();
-      passes = text == "auto" ? 0 : integer(text);
+      if (text == "auto") {
+        passes = 0;
+      } else {
+        std::size_t used = 0;
+        int n = 0;
+        try {
+          n = std::stoi(text, &used);
+        } catch (const std::exception&) {
+          used = 0;
+        }
+        if (used != text.size() || n < 1 || n > 10000) cli::fail("--passes takes a positive integer or auto");
+        passes = n;
+      }
     } else if (arg == "--backend") {
       backend_name = value();
     } else if (arg == "--mpc-budget-ms") {
@@ -92,11 +107,13 @@ int main(int argc, char** argv) {
       observer = false;
     } else if (arg == "--whole-region") {
       whole_region = true;
+    } else if (arg == "--deterministic") {
+      deterministic = true;
     } else if (arg == "--log-every") {
       log_every = integer(value());
     } else if (arg == "--help" || arg == "-h") {
       std::cout << "usage: excaplan_sim --scenario FILE --out DIR [--passes N|auto] [--backend ipopt|nlopt] "
-                   "[--log-every K] [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region]\n";
+                   "[--log-every K] [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region] [--deterministic]\n";
       return 0;
     } else {
       cli::fail("unknown argument '" + arg + "'");
@@ -129,6 +146,13 @@ int main(int argc, char** argv) {
   options.loop.log_every = log_every;
   options.loop.use_observer = observer;
   options.pass_planning = !whole_region;
+  if (deterministic) {
+    options.loop.local.max_time = 0.0;
+    const double no_limit = std::numeric_limits<double>::infinity();
+    options.planner.dig.solver.max_time = no_limit;
+    options.planner.approach.solver.max_time = no_limit;
+    options.planner.carry.solver.max_time = no_limit;
+  }
   if (budget_ms >= 0.0) options.loop.local.max_time = 1e-3 * budget_ms;
 
   ExcavationResult run;

@@ -60,6 +60,23 @@ if(EXCAPLAN_BUILD_TESTS)
             $<TARGET_FILE:excaplan_sim> --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json
             --passes 1 --out ${_sim_out})
   set_tests_properties(examples/sim_shallow_one_pass PROPERTIES LABELS examples)
+  # --passes auto digs a small trench until the goal is reached (or says why not).
+  set(_auto_out ${PROJECT_BINARY_DIR}/examples_out/sim_small_trench_auto)
+  add_test(NAME examples/sim_small_trench_auto
+    COMMAND ${CMAKE_COMMAND} -DOUT=${_auto_out} "-DFILES=summary.json;log.csv;terrain.csv"
+            -DMATCH_FILE=summary.json "-DMATCH=\"status\": \"target_reached\""
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/run_and_check.cmake --
+            $<TARGET_FILE:excaplan_sim> --scenario ${PROJECT_SOURCE_DIR}/tests/data/small_trench.json
+            --passes auto --log-every 50 --deterministic --out ${_auto_out})
+  set_tests_properties(examples/sim_small_trench_auto PROPERTIES LABELS examples)
+  foreach(bad 0 -1 two)
+    add_test(NAME examples/sim_bad_passes_${bad}
+      COMMAND ${CMAKE_COMMAND} -DEXIT=2 "-DMATCH=--passes takes a positive integer or auto"
+              -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake --
+              $<TARGET_FILE:excaplan_sim> --scenario ${PROJECT_SOURCE_DIR}/tests/data/small_trench.json
+              --passes ${bad} --out ${PROJECT_BINARY_DIR}/examples_out/bad)
+    set_tests_properties(examples/sim_bad_passes_${bad} PROPERTIES LABELS examples)
+  endforeach()
 endif()
 
 if(EXCAPLAN_BUILD_TESTS)
