@@ -88,7 +88,8 @@ struct ExcavationResult {
   std::vector<ClosedLoopSample> log;
   std::vector<int> log_pass;            ///< pass of each log sample (1-based)
   std::vector<HeightProfile> surfaces;  ///< the plant's ground before the first pass and after each
-  /// Soil balance over the run, m³: ground + bucket + dumped, after minus before (0 up to rounding).
+  /// Soil balance over the run, m³: ground + bucket + dumped (+ spilled while swung away from
+  /// the dig plane), after minus before (0 up to rounding).
   double volume_balance = 0.0;
   double total_volume() const;  ///< dumped, m³
   bool ok() const noexcept {

@@ -88,10 +88,13 @@ EXCAPLAN_INLINE void merge_stats(ClosedLoopStats& total, const ClosedLoopStats& 
   total.plant_failures += pass.plant_failures;
 }
 
-// Ground + bucket + dumped, m³ (the plant's profile over its whole grid).
+// Ground + bucket + dumped + spilled away from the profile's plane, m³ (the plant's profile
+// over its whole grid): constant but for rounding.
 EXCAPLAN_INLINE double soil_total(const Plant& plant, double width) {
   const HeightProfile& g = plant.terrain();
-  return width * g.integral(g.x_start(), g.x_end()) + plant.payload_volume() + plant.soil_ledger().dumped;
+  const SoilLedger& ledger = plant.soil_ledger();
+  return width * g.integral(g.x_start(), g.x_end()) + plant.payload_volume() + ledger.dumped +
+         ledger.spilled_off_profile;
 }
 
 // What the dig's tip path cuts from `ground`, m³ (capped at the plan's capacity).
