@@ -12,8 +12,11 @@
 
 #include "excaplan/env/cylinder_friction.hpp"
 #include "excaplan/env/excavation_volume.hpp"
+#include "excaplan/env/height_field.hpp"
+#include "excaplan/env/height_profile.hpp"
 #include "excaplan/env/soil.hpp"
 #include "excaplan/env/terrain.hpp"
+#include "excaplan/env/terrain_curve.hpp"
 
 #include "excaplan/trajectory/bernstein.hpp"
 #include "excaplan/trajectory/global_reference.hpp"
@@ -37,4 +40,8 @@
 
 #include "excaplan/sim/closed_loop.hpp"
 #include "excaplan/sim/excavation.hpp"
+#include "excaplan/sim/excavation_goal.hpp"
+#include "excaplan/sim/pass_planner.hpp"
 #include "excaplan/sim/plant.hpp"
+#include "excaplan/sim/pump_limit.hpp"
+#include "excaplan/sim/scenario_generator.hpp"
