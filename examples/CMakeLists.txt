@@ -80,7 +80,7 @@ if(EXCAPLAN_BUILD_TESTS)
 endif()
 
 if(EXCAPLAN_BUILD_TESTS)
-  # excaplan_sweep (issue 10, item 5): a small sweep in two worker processes writes its rows and
+  # excaplan_sweep: a small sweep in two worker processes writes its rows and
   # summary; two shards merge into the whole sweep; bad arguments exit 2 with a message.
   set(_sweep ${PROJECT_BINARY_DIR}/examples_out/sweep)
   add_test(NAME examples/sweep_small

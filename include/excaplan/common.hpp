@@ -104,8 +104,8 @@ inline bool all_finite(const Eigen::MatrixBase<Derived>& m) {
 
 }  // namespace detail
 
-/// Rotation of a planar point [x, z] by a planar angle t (SPEC §1): a positive angle turns +x
-/// toward -z, as a right-handed rotation about +y.
+/// Rotation of a planar point [x, z] by a planar angle t (docs/design.md, Frames and signs): a
+/// positive angle turns +x toward -z, as a right-handed rotation about +y.
 template <typename Scalar, typename Derived>
 inline Vector2<Scalar> rotate(const Scalar& t, const Eigen::MatrixBase<Derived>& p) {
   using std::cos;

@@ -17,8 +17,8 @@ using excaplan::test::default_model;
 
 namespace {
 
-/// Cosine blend over 4 s between the SPEC §8 start pose (swing 0) and a pose swung 0.4 rad
-/// with the tip further out and lower, then 0.5 s of rest.
+/// Cosine blend over 4 s between the scenario start pose (docs/design.md, Scenarios; swing 0) and a
+/// pose swung 0.4 rad with the tip further out and lower, then 0.5 s of rest.
 test::CosineWaypoints blend(const Model& m) {
   test::CosineWaypoints ref;
   ref.poses = {test::pose_at(m, 6.0, 2.0, 1.2, 0.0), test::pose_at(m, 8.0, 0.5, 1.9, 0.4)};
@@ -171,7 +171,7 @@ TEST_CASE("the controller holds its command on bad input", "[controller]") {
 
 TEST_CASE("a cylinder-space plan at 20 ms knots is tracked through the interpolator", "[controller][interpolator]") {
   const Model& m = default_model();
-  // The plan: the exact double integrator of the MPC (SPEC §6) with v_k the acceleration of a
+  // The plan: the exact double integrator of the MPC (eq. (13)) with v_k the acceleration of a
   // cosine blend in q_L at the middle of each 20 ms interval, 2 s long.
   const Eigen::Vector4d L0 = m.cylinder_lengths(test::pose_at(m, 6.0, 2.0, 1.2, 0.0));
   const Eigen::Vector4d L1 = m.cylinder_lengths(test::pose_at(m, 7.5, 0.8, 2.0, -0.3));

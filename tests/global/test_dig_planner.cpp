@@ -1,5 +1,6 @@
-// Phase-2 (dig) planner on the SPEC §8 scenarios, with every constraint re-evaluated from the
-// model (not from the NLP), both back ends, weight insensitivity and bad inputs.
+// Phase-2 (dig) planner on the shipped scenarios (docs/design.md, Scenarios), with every constraint
+// re-evaluated from the model (not from the NLP), both back ends, weight insensitivity and bad
+// inputs.
 
 #include "excaplan/global/dig_planner.hpp"
 #include "excaplan/nlp/check.hpp"
@@ -54,7 +55,7 @@ double swept_volume_of(const Model& model, const Terrain& t, const std::vector<P
   return model.geometry().bucket_width * (t.surface.integral(p.back().tip(0), p.front().tip(0)) - trapezoids);
 }
 
-// Every constraint of SPEC §5 / section III-A on the plan, from the model.
+// Every constraint of section III-A (docs/design.md) on the plan, from the model.
 void check_constraints(const DigPlan& plan, const Terrain& t, const DigOptions& o = {}) {
   const Model& model = test::default_model();
   const Limits& lim = model.limits();
@@ -195,7 +196,7 @@ TEST_CASE("dig plan: derivatives at the solution", "[dig][scenario]") {
   CHECK(d.gradient_error < 1e-8);
   CHECK(d.jacobian_error < 1e-5);
   CHECK(d.hessian_error < 1e-4);  // V_cap's second derivative jumps at θ_full, where θ_n₂ ends
-  // Every heel line (SPEC §5) holds although the first solve screened them.
+  // Every heel line (docs/design.md, section III-A) holds although the first solve screened them.
   CHECK(plan.family_violation[size_t(DigConstraint::heel)] < 1e-6);
   CHECK(plan.solves >= 1);
 }
@@ -231,8 +232,8 @@ TEST_CASE("dig plan: the travel term does not depend on n2", "[dig][weights]") {
 
 TEST_CASE("dig plan: heel against the current segment only sinks; screening re-solves", "[dig]") {
   const Model& model = test::default_model();
-  // SPEC §5: checking only the segment just cut lets the heel sink into the soil behind a
-  // curved cut, ~16 cm below the target in the shallow case.
+  // docs/design.md, section III-A: checking only the segment just cut lets the heel sink into the
+  // soil behind a curved cut, ~16 cm below the target in the shallow case.
   DigOptions current_only;
   current_only.heel_lines = 1;
   current_only.heel_screen = 0;

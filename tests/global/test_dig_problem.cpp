@@ -149,8 +149,8 @@ TEST_CASE("dig problem: gradient, Jacobian and Hessian against finite difference
       CHECK(d.hessian_error < 1e-5);
     }
     // Near the starting point (a dig, where the volume rows matter). The guess ends exactly at
-    // θ_full, where V_cap (C¹ by SPEC §2) has a jump in its second derivative that central
-    // differences straddle: uncurl the last waypoint a little first.
+    // θ_full, where V_cap (C¹, docs/design.md, Fig. 4) has a jump in its second derivative that
+    // central differences straddle: uncurl the last waypoint a little first.
     DigGuess g = dig_initial_guess(p);
     g.x(3 * segments + 2) -= 2e-3;
     const nlp::DerivativeCheck d = nlp::check_derivatives(p, g.x);

@@ -183,7 +183,7 @@ void check_full_plan(const global::GlobalPlan& plan) {
 
 namespace {
 
-// Exact pump flows (SPEC §3) written out, as a fraction of their limits.
+// Exact pump flows (docs/design.md, eq. (10)) written out, as a fraction of their limits.
 double flow_ratio(const Limits& lim, const Eigen::Vector4d& v) {
   double worst = 0.0;
   for (int i = 0; i < 2; ++i) {

@@ -25,7 +25,8 @@ double bucket_angle(const Model& m, const Eigen::Vector4d& q_L) {
   return th(1) + th(2) + th(3);
 }
 
-// Phase 1 of the shipped scenarios: from the start (SPEC §8) to a dig start on the surface.
+// Phase 1 of the shipped scenarios: from the start (docs/design.md, Scenarios) to a dig start on
+// the surface.
 TransferTask approach_task(const Model& m) {
   TransferTask t;
   t.q_start = m.cylinder_lengths(Eigen::Vector4d(1.2, -0.760963554, 2.096140432, -0.134390352));
@@ -49,8 +50,8 @@ TransferTask carry_task(const Model& m) {
   return t;
 }
 
-// Flat ground at z = 0 over [4.5, 9.5] (SPEC §8), and for the carry the trench of a shallow
-// dig from x = 9.0 to its end at the start tip (x 6.9), 0.45 m deep (the start's heel, at
+// Flat ground at z = 0 over [4.5, 9.5] (docs/design.md, Scenarios), and for the carry the trench of
+// a shallow dig from x = 9.0 to its end at the start tip (x 6.9), 0.45 m deep (the start's heel, at
 // x 7.64, lies 0.416 m deep: a curled bucket sits in its trench).
 void add_ground(TransferTask& t, global::GroundContact contact) {
   t.ground.enabled = true;
@@ -85,7 +86,7 @@ double min_clearance(const Model& m, const TransferTask& task, const global::Tra
   return worst;
 }
 
-// Exact pump flows (SPEC §3) written out, as a fraction of their limits.
+// Exact pump flows (docs/design.md, eq. (10)) written out, as a fraction of their limits.
 double flow_ratio(const Model& m, const Eigen::Vector4d& v) {
   const Limits& lim = m.limits();
   double worst = 0.0;

@@ -1,6 +1,6 @@
-// Scenario files (SPEC §9): the shipped files load with SPEC §8's numbers; unknown keys, bad
-// values, a target above the surface, an unreachable dump pose and malformed polynomials are
-// errors that name the problem.
+// Scenario files (docs/design.md, Scenario files): the shipped files load with the numbers of
+// docs/design.md, Scenarios; unknown keys, bad values, a target above the surface, an unreachable
+// dump pose and malformed polynomials are errors that name the problem.
 #include "excaplan/io/json_value.hpp"
 #include "excaplan/io/scenario_json.hpp"
 
@@ -65,7 +65,7 @@ TEST_CASE("scenario: the shipped files load with the numbers of SPEC 8", "[scena
       CHECK(s.machine_source == "hx300l_class");
     }
     CHECK(s.machine.geometry.boom_length == hx300l_class().geometry.boom_length);
-    // The start of SPEC 8: tip at x 6.0, z 2.0, theta 1.2.
+    // The start of the scenarios: tip at x 6.0, z 2.0, theta 1.2.
     const Model m(s.machine);
     CHECK(m.tip_pose(s.task.start_q_theta).isApprox(Eigen::Vector3d(6.0, 2.0, 1.2), 2e-3));
   }

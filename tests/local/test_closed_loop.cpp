@@ -105,8 +105,9 @@ LoopResult close_loop(const Ref& move, double duration, const excaplan::PlantOpt
 
 TEST_CASE("Closed loop through a shallow scoop: plant, observer, FL-PID and MPC stay in the limits",
           "[local][closed_loop]") {
-  // Start pose of SPEC §8 (swing 0), down into the ground at x = 8 m, a 0.35 m deep drag toward
-  // the cabin with the bucket curling, and out. Fast enough that pumps and forces bind.
+  // Start pose of the scenarios (docs/design.md, Scenarios; swing 0), down into the ground at
+  // x = 8 m, a 0.35 m deep drag toward the cabin with the bucket curling, and out. Fast enough
+  // that pumps and forces bind.
   local_test::WaypointMove move;
   move.waypoints = {local_test::lengths_for_tip(6.0, 2.0, 1.2),   local_test::lengths_for_tip(8.0, 0.1, 1.2),
                     local_test::lengths_for_tip(7.6, -0.35, 1.5), local_test::lengths_for_tip(5.8, -0.35, 2.2),
@@ -212,7 +213,7 @@ struct CosineMove {
 
 TEST_CASE("MPC in the loop tracks a cosine blend between two tip poses through a soil-like load",
           "[local][closed_loop]") {
-  // Issue 3, item 6: 4 s between two reachable poses, a resistance against the tip velocity
+  // 4 s between two reachable poses, a resistance against the tip velocity
   // rising to 30 kN plus 10 kN pulling down (not the plant's FEE model), friction on.
   const excaplan::Model& m = default_model();
   const CosineMove move{local_test::lengths_for_tip(7.0, 1.2, 1.4), local_test::lengths_for_tip(8.0, 0.5, 1.8, 0.1),

@@ -1,4 +1,4 @@
-// Recovery when the limits bind (issue 10): the machine starts off the reference under a
+// Recovery when the limits bind: the machine starts off the reference under a
 // constant estimated load, so that force and pump-flow limits bind in many steps. The loop's
 // cost with the default planner is compared with the same loop solved to convergence at every
 // step; the plans must never collapse to the hold.
@@ -110,7 +110,7 @@ TEST_CASE("Recovery under binding limits: the default planner's loop cost is the
     CHECK(b.holds == 0);
     CHECK(a.worst <= 1e-3);
     // Measured 0.99992-1.00012 (the converged loop keeps its limits to 1e-7, the default loop to
-    // 1e-4 before the filter, so either may be a hair lower); issue 10 asks for <= 1.001.
+    // 1e-4 before the filter, so either may be a hair lower); the bound is 1.001.
     CHECK(ratio <= 1.001);
     CHECK(ratio >= 0.999);
     CHECK(a.solved >= 90);  // measured 92-100 of 100 solves meet the solver's own test

@@ -151,7 +151,7 @@ TEST_CASE("the bucket four-bar closes: link lengths hold at the solved pins", "[
     const auto pins = b.pins_from_angle(q(kBucket));
     CHECK((pins.J - p.geometry.guide_link_pivot_in_arm).norm() == Approx(p.geometry.guide_link_length).epsilon(1e-12));
     CHECK((pins.J - pins.L).norm() == Approx(p.geometry.h_link_length).epsilon(1e-12));
-    // The same pins from the length, with the L-pin side rule of SPEC section 2.
+    // The same pins from the length, with the L-pin side rule of docs/design.md, eq. (1).
     const auto back = b.pins_from_length(b.length(q(kBucket)).value);
     CHECK((back.J - pins.J).norm() < 1e-9);
     CHECK((back.L - pins.L).norm() < 1e-9);

@@ -1,9 +1,9 @@
 /// @file test_rigid_body_reference.cpp
 /// @brief An independent rigid-body reference for JointDynamics (review tests.md H1 and H2).
 ///
-/// Everything on the reference side is written here from SPEC §1-§2 and the numbers of
-/// MachineParameters alone; it calls nothing of JointDynamics, chain_pose, rotate, perp or
-/// cabin_to_base:
+/// Everything on the reference side is written here from docs/design.md (Frames and signs, The
+/// machine) and the numbers of MachineParameters alone; it calls nothing of JointDynamics,
+/// chain_pose, rotate, perp or cabin_to_base:
 ///   - each body's frame in F_B is R = Rz(psi) Ry(phi_k), phi_k the absolute pitch of its link
 ///     (0 for the upper structure), with the link origins chained from the boom foot along the
 ///     boom and arm chords; the COM is origin + R com (com = [x, y, z] in the link frame, y the
@@ -42,7 +42,7 @@ template <typename S>
 using V4 = Eigen::Matrix<S, 4, 1>;
 using cplx = std::complex<double>;
 
-/// F_C is F_B turned by psi about +z (SPEC §1).
+/// F_C is F_B turned by psi about +z (docs/design.md, Frames and signs).
 template <typename S>
 M3<S> rot_z(const S& a) {
   using std::cos;
@@ -53,7 +53,8 @@ M3<S> rot_z(const S& a) {
   return R;
 }
 
-/// Right-handed rotation about +y: a positive angle turns +x toward -z (SPEC §1).
+/// Right-handed rotation about +y: a positive angle turns +x toward -z (docs/design.md, Frames and
+/// signs).
 template <typename S>
 M3<S> rot_y(const S& a) {
   using std::cos;

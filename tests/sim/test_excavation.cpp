@@ -1,5 +1,5 @@
-// Closed-loop excavation end to end (issue 5, item 4): one pass of each shipped scenario through
-// simulate_excavation against the issue's thresholds; the logged closed loop obeys the plant's
+// Closed-loop excavation end to end: one pass of each shipped scenario through
+// simulate_excavation against the acceptance thresholds; the logged closed loop obeys the plant's
 // dynamics; a buried rock and sensor noise during the dig break no limit of the local plans and
 // produce no NaN; scenario files with a bad key or value fail with a message naming it.
 //

@@ -1,4 +1,4 @@
-// The achievable goal, the pass planner and multi-pass excavation (issue 11): the goal against
+// The achievable goal, the pass planner and multi-pass excavation: the goal against
 // an independent inverse-kinematics check of the reach and the wall slope; the pass windows and
 // layer floors; a shallow trench dug pass after pass to the end with the soil balance, the
 // grade and every limit checked; stalled and max_passes forced.

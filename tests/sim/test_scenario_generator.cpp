@@ -1,4 +1,4 @@
-// The scenario generator of the robustness sweep (issue 10, item 5): a (seed, index) pair names
+// The scenario generator of the robustness sweep: a (seed, index) pair names
 // one scenario (the same numbers on every call, independent of other indices), distinct indices
 // give distinct scenarios, every terrain passes Terrain::check(), every drawn quantity lies in its
 // stated range, and the poses are reachable.

@@ -219,7 +219,7 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
                                   << " of " << scale);
     // Measured: 1.6 % of the scale (118 iterations, 70 multiplier updates). The AL's
     // multipliers are that far from KKT when the solver says solved; 2.5 % guards against a
-    // regression until the solver's stopping test includes stationarity (issue 10).
+    // regression until the solver's stopping test includes stationarity.
     CHECK(stationarity.cwiseAbs().maxCoeff() <= 2.5e-2 * scale);
   }
 

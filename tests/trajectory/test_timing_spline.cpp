@@ -90,8 +90,8 @@ TEST_CASE("timing: segment durations follow the velocity limits and the speed fa
 }
 
 TEST_CASE("timing: the timed spline keeps the pump flows within flow_factor everywhere", "[timing][flow]") {
-  // Boom and arm extending together share pump 2 (SPEC §3): at the digging speed factor alone
-  // they would ask for more than it delivers.
+  // Boom and arm extending together share pump 2 (docs/design.md, eq. (10)): at the digging speed
+  // factor alone they would ask for more than it delivers.
   const Limits lim;
   WaypointTimingOptions o;
   o.speed_factor = 0.9;
@@ -106,7 +106,7 @@ TEST_CASE("timing: the timed spline keeps the pump flows within flow_factor ever
     Eigen::Vector4d p, v, a;
     for (int j = 0; j <= 20000; ++j) {
       s.evaluate(s.duration() * j / 20000.0, p, v, a);
-      // The exact flows, written out from SPEC §3.
+      // The exact flows, written out from eq. (10d).
       for (int i = 0; i < 2; ++i) {
         double f = 0.0;
         for (int c = 0; c < 4; ++c)

@@ -1,6 +1,7 @@
 #pragma once
 /// @file feedback_linearizing_pid.hpp
-/// @brief The motion controller of the paper (section V-A, SPEC §7): a feedback-linearizing PID
+/// @brief The motion controller of the paper (section V-A): a feedback-linearizing PID
+///        (docs/design.md, FL-PID)
 ///
 ///   u = J_theta^{−T} (h_theta − Delta_hat + M_theta u_PID),
 ///   u_PID = qddot_d + K_D edot + K_P e + K_I ∫ e dt,   e = q_theta,d − q_theta.

@@ -1,9 +1,9 @@
 #pragma once
 /// @file reference_interpolator.hpp
 /// @brief Turns the local plan (cylinder-space knots x_k = [q_L; qdot_L] every dt_knot = 20 ms,
-///        with the virtual input v_k = qddot_L on each interval, SPEC §6) into the joint-space
-///        reference q_theta,d, qdot_theta,d, qddot_theta,d that the motion controller needs at
-///        the plant rate.
+///        with the virtual input v_k = qddot_L on each interval; docs/design.md, eqs. (12)-(14))
+///        into the joint-space reference q_theta,d, qdot_theta,d, qddot_theta,d that the motion
+///        controller needs at the plant rate.
 ///
 /// Between knots the reference is the exact double integrator the MPC plans with
 /// (x_{k+1} = A_d x_k + B_d v_k):

@@ -1,8 +1,8 @@
 #pragma once
 /// @file excavation_volume.hpp
 /// @brief The volume terms of the phase-2 cost (eq. (4)): the swept area between the surface
-///        and the piecewise-linear tip path (eq. (6), written for non-uniform spacing as in
-///        SPEC §5) with its exact gradient, and the bucket capacity V_cap(θ) (Fig. 4, SPEC §2).
+///        and the piecewise-linear tip path (eq. (6), written for non-uniform spacing) with
+///        its exact gradient, and the bucket capacity V_cap(θ) (Fig. 4); docs/design.md, eq. (6).
 
 #include "excaplan/common.hpp"
 #include "excaplan/env/terrain.hpp"
@@ -30,8 +30,8 @@ inline void check_path_sizes(const Eigen::MatrixBase<DX>& x, const Eigen::Matrix
 
 }  // namespace detail
 
-/// @brief Swept area between the surface and the tip path E_0 … E_n, m² (SPEC §5, eq. (6)
-///        for free x_k):
+/// @brief Swept area between the surface and the tip path E_0 … E_n, m² (eq. (6) for free
+///        x_k; docs/design.md, eq. (6)):
 ///        A = ∫_{x_n}^{x_0} z_surf dx − Σ_{k=1}^{n} ½ (z_k + z_{k−1}) (x_{k−1} − x_k).
 ///        The integral is exact (the antiderivative of the polynomial or of the height
 ///        field's cubics). For a path under the surface with x decreasing (digging toward the
@@ -86,7 +86,7 @@ inline typename DX::Scalar swept_area_with_gradient(
   return swept_area(surface, x, z);
 }
 
-/// @brief Swept volume V_swept = swept_area × bucket width, m³ (SPEC §5).
+/// @brief Swept volume V_swept = swept_area × bucket width, m³ (docs/design.md, eq. (6)).
 template <typename Surface, typename DX, typename DZ>
 inline typename DX::Scalar swept_volume(const Surface& surface, const Eigen::MatrixBase<DX>& x,
                                         const Eigen::MatrixBase<DZ>& z,
@@ -96,8 +96,8 @@ inline typename DX::Scalar swept_volume(const Surface& surface, const Eigen::Mat
 
 /// @brief Eq. (6) exactly as printed in the paper, which assumes equal spacing:
 ///        ∫_{x_n}^{x_0} z_surf dx − (z_0 + 2z_1 + … + 2z_{n−1} + z_n)/(2n) · (x_0 − x_n).
-///        Equals swept_area() when the x_k are equally spaced; otherwise biased (SPEC §5:
-///        +2–3 % at the optimum). Kept for comparison only.
+///        Equals swept_area() when the x_k are equally spaced; otherwise biased
+///        (docs/design.md, eq. (6)). Kept for comparison only.
 template <typename Surface, typename DX, typename DZ>
 inline typename DX::Scalar swept_area_equal_spacing(const Surface& surface,
                                                     const Eigen::MatrixBase<DX>& x,
@@ -129,8 +129,8 @@ inline Scalar smoothstep_derivative(const Scalar& u) noexcept {
 }
 
 /// @brief Bucket capacity V_cap(θ) = V_max · s((θ − θ_empty)/(θ_full − θ_empty)), m³ (Fig. 4,
-///        SPEC §2): 0 up to θ_empty, V_max from θ_full on (θ > π is forbidden by the planner's
-///        constraints, not here). Assumes θ_empty < θ_full (validate(MachineParameters)).
+///        docs/design.md): 0 up to θ_empty, V_max from θ_full on (θ > π is forbidden by the
+///        planner's constraints, not here). Assumes θ_empty < θ_full (validate(MachineParameters)).
 template <typename Scalar>
 inline Scalar bucket_capacity(const BucketCapacity& c, const Scalar& theta) noexcept {
   const Scalar u = (theta - Scalar(c.theta_empty)) / Scalar(c.theta_full - c.theta_empty);

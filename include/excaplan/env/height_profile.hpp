@@ -1,7 +1,7 @@
 #pragma once
 /// @file height_profile.hpp
-/// @brief The sampled height profile the simulator cuts (SPEC §4): heights on a uniform grid
-///        with linear interpolation, lowered by the tip path, and its polynomial fit.
+/// @brief The sampled height profile the simulator cuts (docs/design.md, Plant): heights on a
+///        uniform grid with linear interpolation, lowered by the tip path, and its polynomial fit.
 
 #include "excaplan/common.hpp"
 #include "excaplan/env/polynomial.hpp"
@@ -13,7 +13,7 @@ namespace excaplan {
 
 /// @brief The terrain surface as heights on a uniform grid with linear interpolation, for the
 ///        plant simulator: the surface is lowered by each cut, z_surf ← min(z_surf, tip path)
-///        (SPEC §4), and the removed area measured.
+///        (docs/design.md, Plant), and the removed area measured.
 ///
 /// Outside [x_start, x_end] the profile continues at the height of the nearest end node (zero
 /// slope). Heights are in the cabin frame's z, x in its x.
@@ -67,12 +67,12 @@ class HeightProfile {
   }
 
   /// @brief Applies a cut: every node under the piecewise-linear tip path, columns [x, z], is
-  ///        lowered to the path, z_surf ← min(z_surf, path) (SPEC §4). The path may run in
-  ///        either direction and turn back; nodes outside its x-span are untouched; a
+  ///        lowered to the path, z_surf ← min(z_surf, path) (docs/design.md, Plant). The path may
+  ///        run in either direction and turn back; nodes outside its x-span are untouched; a
   ///        vertical segment lowers a node it passes through to the segment's lowest point.
-  ///        Resolution is the grid: features narrower than dx are sampled at the nodes only,
-  ///        so a vertical trench wall becomes a one-cell slope. Columns with a non-finite
-  ///        entry break the path (their segments are skipped).
+  ///        Resolution is the grid: features narrower than dx are sampled at the nodes only, so a
+  ///        vertical trench wall becomes a one-cell slope. Columns with a non-finite entry break
+  ///        the path (their segments are skipped).
   /// @return the removed area ∫ (z_before − z_after) dx over the profile, m² (multiply by
   ///         the bucket width for a volume).
   double cut(const Eigen::Ref<const Eigen::Matrix2Xd>& path) noexcept;

@@ -1,9 +1,9 @@
 #pragma once
 /// @file terrain.hpp
-/// @brief The checked terrain of the global planner (eq. (5), SPEC §5): surface and target
+/// @brief The checked terrain of the global planner (docs/design.md, eq. (5)): surface and target
 ///        curves (polynomials or height fields) over the region of interest. Includes
 ///        terrain_curve.hpp (TerrainCurve, Polynomial, PolynomialFit, HeightField) and
-///        height_profile.hpp (the sampled profile the simulator cuts, SPEC §4).
+///        height_profile.hpp (the sampled profile the simulator cuts).
 
 #include "excaplan/common.hpp"
 #include "excaplan/env/height_profile.hpp"
@@ -14,7 +14,7 @@
 
 namespace excaplan {
 
-/// @brief The terrain of one dig (eq. (5), SPEC §5): surface and target curves over the
+/// @brief The terrain of one dig (docs/design.md, eq. (5)): surface and target curves over the
 ///        region of interest [x_min, x_max], in the cabin frame's [x, z]. Each curve is a
 ///        polynomial (eq. (5)) or a height field (a sampled profile).
 ///

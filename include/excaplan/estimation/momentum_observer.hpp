@@ -1,6 +1,6 @@
 #pragma once
 /// @file momentum_observer.hpp
-/// @brief Momentum-based disturbance observer, eq. (11) and SPEC §7:
+/// @brief Momentum-based disturbance observer, eq. (11) (docs/design.md, eq. (11)):
 ///
 ///   Delta_hat = K_E (p − p(0) − ∫_0^t (J_theta^T u + C_theta^T qdot_theta − G_theta + Delta_hat) dtau),
 ///   p = M_theta qdot_theta.

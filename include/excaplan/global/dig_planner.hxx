@@ -18,7 +18,7 @@ namespace excaplan::global {
 EXCAPLAN_INLINE DigPlan plan_dig(const Model& model, const Terrain& terrain, double swing,
                                  nlp::Backend backend, const DigOptions& options) {
   const auto start = std::chrono::steady_clock::now();
-  DigProblem problem(model, terrain, swing, options);  // the problem as asked (SPEC §5)
+  DigProblem problem(model, terrain, swing, options);  // the problem as asked
   const DigGuess guess = dig_initial_guess(problem);
   problem.set_initial_guess(guess.x);
 
@@ -41,7 +41,7 @@ EXCAPLAN_INLINE DigPlan plan_dig(const Model& model, const Terrain& terrain, dou
     if (result.success() && result.x.size() == problem.num_variables()) {
       const auto v = problem.family_violations(result.x);
       // Otherwise start the full solve from the guess again: the screened optimum violates
-      // heel rows, a poor start for an interior point (measured: 143 against 25 iterations).
+      // heel rows, a poor start for an interior point (docs/design.md, Solver settings).
       done = v[size_t(DigConstraint::heel)] <= options.solver.constraint_tolerance;
     }
   }

@@ -30,11 +30,8 @@ inline nlp::Options dig_solver_defaults() {
   o.max_time = 2.0;
   o.tolerance = 1e-6;
   o.constraint_tolerance = 1e-6;
-  // Measured on the SPEC §8 scenarios (iterations shallow/deep): the adaptive barrier update
-  // 15/25 against 50/53 for the monotone one; a smaller first Hessian perturbation that decays
-  // faster stops the early iterations from crawling under a regularisation of 1e2 (deep: 17).
-  // Each MUMPS call costs ~0.2–1 ms here, so skipping the default iterative-refinement step
-  // saves another ~10 %.
+  // Adaptive barrier, a smaller and faster-decaying first Hessian perturbation, no iterative
+  // refinement: far fewer iterations on both scenarios (docs/design.md, Solver settings).
   o.ipopt_string_options = {{"mu_strategy", "adaptive"}};
   o.ipopt_integer_options = {{"min_refinement_steps", 0}};
   o.ipopt_numeric_options = {{"perturb_dec_fact", 0.05}, {"first_hessian_perturbation", 1e-3}};
@@ -54,16 +51,17 @@ struct DigOptions {
   double w_d = 0.1;                             ///< weight of the cylinder travel, 1/m²·(W)
   double w_v = 10.0;                            ///< weight of the volume, 1/m³
   Eigen::Vector3d W_diag = Eigen::Vector3d::Ones();  ///< [boom, arm, bucket] travel weights
-  double clearance_min = 5.0 * M_PI / 180.0;    ///< α_min, rad (SPEC §5)
+  double clearance_min = 5.0 * M_PI / 180.0;    ///< α_min, rad (docs/design.md, section III-A)
   double min_advance = 1e-3;                    ///< x_{k−1} − x_k ≥ this, m ("x decreasing")
   bool exact_hessian = true;                    ///< false: Ipopt uses limited-memory BFGS
   /// Heel rows of the NLP per waypoint: the lines of the last heel_lines cut segments (0: all
-  /// of them, SPEC §5). A positive value relaxes the problem; plan_dig uses it for screening.
+  /// of them, docs/design.md, section III-A). A positive value relaxes the problem; plan_dig uses
+  /// it for screening.
   int heel_lines = 0;
   /// plan_dig first solves with heel_lines = heel_screen (the segments a bucket can be over),
-  /// then checks every line of SPEC §5 and re-solves with all of them (from the initial guess)
-  /// only if one is violated. The result satisfies the full set either way; 0 disables the
-  /// screening. Measured: 8 lines keep the plan of both SPEC §8 scenarios and save 25–40 %.
+  /// then checks every heel line and re-solves with all of them (from the initial guess) only
+  /// if one is violated. The result satisfies the full set either way; 0 disables the
+  /// screening (docs/design.md, section III-A and Solver settings).
   int heel_screen = 8;
   nlp::Options solver = dig_solver_defaults();  ///< back-end settings
 };
@@ -143,11 +141,11 @@ namespace excaplan::global {
 ///   cross(H_k − E_k, E_{k+1} − E_k) − ℓ sin α_min |E_{k+1} − E_k| = |b_k| ℓ (sin α_k − sin α_min) ≥ 0,
 ///   i.e. α_k ∈ [α_min, π − α_min] (α near π, the heel leading the tip, is excluded too);
 /// - heel, 1 ≤ j ≤ k ≤ n₂: cross(H_k − E_{j−1}, E_j − E_{j−1}) ≥ 0 (m²): the heel on or
-///   above the line of every segment already cut (SPEC §5; the current segment alone lets the
-///   heel sink into the soil behind a curved cut). As lines, not segments, these rows also
-///   keep the cut convex under the bucket. Both families are line_clearance();
+///   above the line of every segment already cut (docs/design.md, section III-A; the current
+///   segment alone lets the heel sink into the soil behind a curved cut). As lines, not segments,
+///   these rows also keep the cut convex under the bucket. Both families are line_clearance();
 /// - V ≤ V_swept = w · (∫_{x_n₂}^{x_0} z_surf dx − Σ ½(z_k + z_{k−1})(x_{k−1} − x_k)) and
-///   V ≤ V_cap(θ_n₂): the epigraph of V = min(V_swept, V_cap) (SPEC §5).
+///   V ≤ V_cap(θ_n₂): the epigraph of V = min(V_swept, V_cap) (docs/design.md, eq. (4)).
 ///
 /// Derivatives are exact: every row is a smooth function of the per-waypoint features of
 /// DigWaypoint (analytic first and second derivatives through the linkage), composed by the
@@ -195,7 +193,7 @@ class DigProblem final : public nlp::Problem {
   /// @brief The features of every waypoint at x (false if one cannot be evaluated).
   bool waypoints(const Eigen::Ref<const Eigen::VectorXd>& x, std::vector<DigWaypoint>& out);
 
-  /// @brief V_swept at x, m³ (the trapezoid of SPEC §5 times the bucket width).
+  /// @brief V_swept at x, m³ (docs/design.md, eq. (6)).
   double swept_volume(const Eigen::Ref<const Eigen::VectorXd>& x);
   /// @brief V_cap(θ_n₂) at x, m³.
   double capacity(const Eigen::Ref<const Eigen::VectorXd>& x);

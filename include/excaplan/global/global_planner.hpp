@@ -55,7 +55,8 @@
 
 namespace excaplan::global {
 
-/// @brief What one dig cycle must do (SPEC §8): terrain, dig swing, start and dump.
+/// @brief What one dig cycle must do (docs/design.md, Scenarios): terrain, dig swing, start and
+///        dump.
 struct GlobalTask {
   Terrain terrain;                                    ///< surface, target and region (eq. (5))
   double swing_dig = 0.0;                             ///< ψ during the dig, rad
@@ -76,7 +77,7 @@ inline const char* to_string(JoinVelocity v) noexcept {
 
 /// @brief Settings of the global planner.
 struct GlobalPlannerOptions {
-  DigOptions dig;                   ///< phase 2 (the colleague's DigOptions)
+  DigOptions dig;                   ///< phase 2
   TransferOptions approach;         ///< phase 1
   TransferOptions carry;            ///< phase 3
   WaypointTimingOptions timing;     ///< phase-2 timing

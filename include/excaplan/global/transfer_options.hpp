@@ -28,16 +28,12 @@ inline nlp::Options transfer_solver_defaults() {
   o.tolerance = 1e-7;
   o.max_iterations = 300;
   o.constraint_tolerance = 1e-7;
-  // Ipopt's monotone barrier update stalled at a worse local point on the phase-1 case of the
-  // tests (J 0.854 against 0.831 with the adaptive rule and NLopt), in as many iterations.
+  // Adaptive barrier (the monotone one stalled at a worse local point), the probing oracle (one
+  // affine-scaling solve per iteration) and no iterative refinement (MUMPS dominates):
+  // docs/design.md, Solver settings.
   o.ipopt_string_options.emplace_back("mu_strategy", "adaptive");
-  // The probing oracle (Mehrotra's rule) needs one affine-scaling solve per iteration where the
-  // default quality function needs several; measured: 16–19 instead of 19–24 iterations on
-  // the SPEC §8 transfers, the same optima, ≈ 10 % less time.
   o.ipopt_string_options.emplace_back("mu_oracle", "probing");
   o.ipopt_string_options.emplace_back("fixed_mu_oracle", "probing");
-  // With the flow and clearance rows (≈ 120–160 rows) MUMPS dominates a transfer's time;
-  // skipping the default iterative-refinement step saved ≈ 10 % (as for the dig), same iterates.
   o.ipopt_integer_options.emplace_back("min_refinement_steps", 0);
   return o;
 }
@@ -56,11 +52,10 @@ struct TransferOptions {
   double time_weight = 0.1;
   /// Fraction of the velocity limits (velocity_min/max) the curve may use.
   double velocity_fraction = 1.0;
-  /// Beyond eq. (8): force_fraction · u^l ≤ u ≤ force_fraction · u^u (SPEC §3) at the
+  /// Beyond eq. (8): force_fraction · u^l ≤ u ≤ force_fraction · u^u (eq. (10a)) at the
   /// quadrature nodes, so that the reference is one the actuators can follow. Off by default,
-  /// as in the paper (the local planner enforces the force limits): on the shallow scenario
-  /// the carry then asks for up to 1.17 × a force limit; with it on, 0.905 × at 2× the Ipopt
-  /// time of that phase (32 against 13 iterations; whole plan 126 against 63 ms CPU).
+  /// as in the paper (the local planner enforces the force limits); on, it doubles that
+  /// phase's solve time (docs/design.md, Solver settings).
   bool force_limits = false;
   /// Fraction of the force limits the transfer may use (the local planner needs the rest to
   /// reject disturbances).

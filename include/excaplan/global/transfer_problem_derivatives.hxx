@@ -19,7 +19,7 @@ namespace excaplan::global {
 
 EXCAPLAN_INLINE bool TransferProblem::objective(const Eigen::Ref<const nlp::VectorXd>& x, double& f) {
   // Through the node cache: inverse_dynamics_jacobian costs less than the templated
-  // inverse_dynamics on doubles (2.1 µs against 3.7 µs) and the gradient reuses it.
+  // inverse_dynamics on doubles (docs/design.md, Solver settings) and the gradient reuses it.
   const NodeCache& c = nodes(x);
   double sum = 0.0;
   for (int j = 0; j < options_.quadrature_nodes; ++j) {

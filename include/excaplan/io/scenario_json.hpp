@@ -1,8 +1,8 @@
 #pragma once
 /// @file scenario_json.hpp
-/// @brief Scenario files (SPEC §9, component excaplan::json): the machine, the terrain of one
-///        dig (eq. (5)), the dig swing, the start configuration, the dump pose, optional soil
-///        and friction overrides, the number of passes and the simulation settings.
+/// @brief Scenario files (docs/design.md, Scenario files; component excaplan::json): the machine,
+///        the terrain of one dig (eq. (5)), the dig swing, the start configuration, the dump pose,
+///        optional soil and friction overrides, the number of passes and the simulation settings.
 ///
 /// Form (every key required unless marked optional; unknown keys are errors):
 /// @code
@@ -48,7 +48,7 @@
 
 namespace excaplan::io {
 
-/// @brief Simulation settings of a scenario (SPEC §7, §6).
+/// @brief Simulation settings of a scenario (docs/design.md, Scenario files).
 struct SimSettings {
   double dt_plant = 0.001;  ///< plant and controller step, s
   double dt_mpc = 0.02;     ///< local-planner period and stage length, s
@@ -67,7 +67,7 @@ struct Scenario {
   SimSettings sim;
 };
 
-/// @brief Loads a scenario file (SPEC §9).
+/// @brief Loads a scenario file (docs/design.md, Scenario files).
 /// @throws excaplan::invalid_argument naming the file and the offending key, or saying that
 ///         the file cannot be opened or is not valid JSON.
 Scenario load_scenario(const std::string& path);

@@ -309,9 +309,8 @@ inline std::string set_ipopt_options(Ipopt::OptionsList& list, const Options& op
     check(list.SetNumericValue("max_cpu_time", options.max_time), "max_cpu_time");
   if (!layout.has_hessian) {
     check(list.SetStringValue("hessian_approximation", "limited-memory"), "hessian_approximation");
-    // Each MUMPS 5.5 call has a fixed cost of ~0.1 ms (structure save/restore by string
-    // compare); the Sherman-Morrison default needs several solves per iteration, the
-    // extended augmented system one. Measured: HS71 8.6 -> 5.8 ms, a 63-link chain 98 -> 61 ms.
+    // The Sherman-Morrison default needs several MUMPS solves per iteration, the extended
+    // augmented system one, and each call has a fixed cost (docs/design.md, Solver settings).
     check(list.SetStringValue("limited_memory_aug_solver", "extended"), "limited_memory_aug_solver");
   }
   if (options.warm_start && options.warm_start_multipliers.size() == layout.m &&

@@ -1,7 +1,7 @@
 #pragma once
 /// @file constraints.hpp
-/// @brief The physical constraints of the local planner, eq. (10) (SPEC §3), written as
-///        normalised inequalities c <= 0 of order one, with their Jacobians.
+/// @brief The physical constraints of the local planner, eq. (10) (docs/design.md, eq. (10)),
+///        written as normalised inequalities c <= 0 of order one, with their Jacobians.
 ///
 /// Stage constraints c_k(x_k, u_k), x = [q_L; qdot_L], u = FL(x, v) (17 rows, in this order):
 ///
@@ -15,9 +15,10 @@
 /// | 15..16 | flow   | f_i <= f_max_i, i = pump 1, 2 (10d)          | (f_i - f_max_i) / f_max_i              |
 ///
 /// Terminal constraints c_N(x_N) (8 rows): the six stroke rows (upper 0..2, lower 3..5) and the
-/// two flow rows (6..7). SPEC §6 asks for the strokes at the end; the flows are added because
-/// they too depend on the state alone, so that every state of a plan, x_N included, respects
-/// every state constraint of eq. (10). The swing angle limits (±π) are not constrained.
+/// two flow rows (6..7). The strokes at the end are those of eq. (14); the flows are added
+/// because they too depend on the state alone, so that every state of a plan, x_N included,
+/// respects every state constraint of eq. (10) (docs/design.md, eqs. (12)-(14)). The swing
+/// angle limits (±π) are not constrained.
 ///
 /// Pump flow (10d): f_i = sum_j A+_ij max(qdot_j, 0) + A-_ij max(-qdot_j, 0). Inside the solver
 /// max(s, 0) is replaced by smax(s) = (s + sqrt(s^2 + eps^2)) / 2, which is smooth and an upper
@@ -144,7 +145,7 @@ class PhysicalConstraints {
   ///        (0.7 % of f_max on the default machine) and by < 1e-4 % where a flow limit binds.
   static constexpr double kDefaultFlowSmoothing = 2e-3;
 
-  /// @param limits machine limits (SPEC §3); copied
+  /// @param limits machine limits (docs/design.md, eq. (10)); copied
   /// @param flow_smoothing eps of smax, > 0
   /// @throws excaplan::invalid_argument when a limit has the wrong sign or eps <= 0.
   explicit PhysicalConstraints(const Limits& limits = Limits{},

@@ -1,7 +1,7 @@
 #pragma once
 /// @file local_planner.hpp
-/// @brief The local planner of section IV (SPEC §6): feedback-linearised MPC (eq. 14) solved
-///        by augmented-Lagrangian DDP, warm-started by shifting, every 20 ms.
+/// @brief The local planner of section IV (docs/design.md, eqs. (12)-(14)): feedback-linearised MPC
+///        (eq. 14) solved by augmented-Lagrangian DDP, warm-started by shifting, every 20 ms.
 ///
 /// Usage:
 /// @code
@@ -42,7 +42,7 @@ inline solver::AlDdpOptions default_mpc_solver_options() noexcept {
   o.inner_iterations = 4;
   o.constraint_tolerance = 1e-4;  // normalised: 0.01 % of a limit (100 N of force, 0.15 mm of stroke)
   // An MPC re-solves 20 ms later: polishing the cost beyond 1e-6 relative only buys zig-zag
-  // iterations between two active sets (measured: 25-60 extra iterations in soil).
+  // iterations between two active sets (docs/design.md, Solver settings).
   o.cost_tolerance = 1e-6;
   // Penalties start where a normalised constraint outweighs the tracking cost of a few sigma:
   // with warm-started multipliers this halves the iterations of a solve in soil against 100.
@@ -56,15 +56,15 @@ inline solver::AlDdpOptions default_mpc_solver_options() noexcept {
   o.active_set_margin = 1e-2;
   // The model Jacobian is most of an iteration's cost (about 3 us a stage); a stage that moved
   // by less than 1 mm (m, m/s, m/s^2) since its last evaluation reuses it. Constraint values
-  // stay exact, and the feasibility filter makes the returned plan exact in any case. Measured
-  // on bench_mpc: -20 to -30 % time per iteration, the same iteration counts.
+  // stay exact, and the feasibility filter makes the returned plan exact in any case
+  // (docs/design.md, Solver settings).
   o.jacobian_reuse_tolerance = 1e-3;
   return o;
 }
 
 /// @brief Settings of LocalPlanner. An aggregate: set what you need.
 struct LocalPlannerOptions {
-  int horizon = 50;    ///< N (SPEC §6)
+  int horizon = 50;    ///< N (docs/design.md, eqs. (12)-(14))
   double dt = 0.02;    ///< step of the plan and of the reference samples, s
   MpcWeights weights{};  ///< cost weights of eq. (14), see MpcWeights
   /// @brief Centre the input cost on the reference acceleration, ||v - qddot_r||_R (exact
@@ -75,7 +75,7 @@ struct LocalPlannerOptions {
   /// @brief Iteration budget of one solve (backward passes); overrides solver.max_iterations.
   ///        A warm start needs 2-4 iterations; after an active-set change more, and the
   ///        feasibility filter removes what a truncated solve leaves violated, so the budget
-  ///        bounds the worst case (bench_mpc: p99 below 2.5 ms) rather than the quality.
+  ///        bounds the worst case rather than the quality (docs/design.md, Solver settings).
   int max_iterations = 15;
   /// @brief Wall-clock budget of one solve, s (0 = none); overrides solver.max_time.
   double max_time = 5e-3;

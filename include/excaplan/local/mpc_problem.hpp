@@ -1,7 +1,7 @@
 #pragma once
 /// @file mpc_problem.hpp
-/// @brief The feedback-linearised MPC problem of eq. (14) (SPEC §6) in the form the
-///        augmented-Lagrangian DDP solver (solver/al_ddp.hpp) expects.
+/// @brief The feedback-linearised MPC problem of eq. (14) (docs/design.md, eqs. (12)-(14)) in the
+///        form the augmented-Lagrangian DDP solver (solver/al_ddp.hpp) expects.
 ///
 /// State x = [q_L; qdot_L] (8), virtual input v = qddot_L (4). The plant's input is
 /// u = FL(x, v) = h_L(x) + M_L(x) v - Delta_hat_L, which turns eq. (3) into the double
@@ -47,7 +47,7 @@ namespace excaplan::local {
 /// @brief Weights of eq. (14) written as tolerated deviations per coordinate
 ///        [swing, boom, arm, bucket]: Q = diag(1/sigma_q^2, 1/sigma_qdot^2), R = diag(1/sigma_v^2).
 ///
-/// The defaults are a fixed fraction of each coordinate's velocity range (SPEC §2,
+/// The defaults are a fixed fraction of each coordinate's velocity range (default
 /// velocity_max: 1.05 rad/s, 0.28-0.35, 0.4, 0.45-0.5 m/s): sigma_q = 30 ms, sigma_qdot = 0.15 s
 /// and sigma_v = 1/0.7 s^-1 times the velocity scale (≈ 1 cm, 5 cm/s, 0.5 m/s^2 on the boom).
 /// Per joint this is an LQ tracker with natural frequency (sigma_v/sigma_q)^(1/2) ≈ 6.9 rad/s

@@ -30,7 +30,8 @@ struct ChainPose {
   }
 };
 
-/// Forward kinematics of the planar chain (SPEC §1: every link frame aligned with F_C at zero).
+/// Forward kinematics of the planar chain (docs/design.md, Frames and signs: every link frame
+/// aligned with F_C at zero).
 template <typename Derived>
 ChainPose<typename Derived::Scalar> chain_pose(const Geometry& g, const Eigen::MatrixBase<Derived>& q_theta) {
   using Scalar = typename Derived::Scalar;

@@ -5,7 +5,7 @@
 ///        velocity-product term Jdot_L qdot_L.
 ///
 /// Each cylinder drives exactly one joint, so both Jacobians are diagonal (swing entry 1) and
-/// every map is a monotone scalar function per joint inside its stroke (SPEC §2, §6).
+/// every map is a monotone scalar function per joint inside its stroke (docs/design.md, eq. (1)).
 
 #include "excaplan/common.hpp"
 #include "excaplan/model/machine_parameters.hpp"
@@ -122,7 +122,8 @@ class PinCylinder {
 };
 
 /// The bucket's four-bar: bucket cylinder from I (arm frame) to J, guide link K-J (K in the arm
-/// frame), H-link J-L with L fixed in the bucket frame, bucket pinned at Q (SPEC §2).
+/// frame), H-link J-L with L fixed in the bucket frame, bucket pinned at Q (docs/design.md,
+/// eq. (1)).
 class BucketLinkage {
  public:
   BucketLinkage() = default;

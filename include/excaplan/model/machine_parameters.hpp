@@ -1,7 +1,8 @@
 #pragma once
 /// @file machine_parameters.hpp
-/// @brief Everything that describes one excavator (SPEC §2): geometry, rigid bodies, limits,
-///        bucket capacity, and the friction and soil data used only by the plant simulator.
+/// @brief Everything that describes one excavator (docs/design.md, The machine): geometry, rigid
+///        bodies, limits, bucket capacity, and the friction and soil data used only by the plant
+///        simulator.
 
 #include "excaplan/common.hpp"
 
@@ -51,8 +52,8 @@ struct Payload {
   Eigen::Vector3d com_in_bucket{0.8, 0.0, 0.4};
 };
 
-/// Physical limits (SPEC §3). Vectors of four are [swing, boom, arm, bucket]; of three
-/// [boom, arm, bucket].
+/// Physical limits (docs/design.md, eq. (10)). Vectors of four are [swing, boom, arm, bucket]; of
+/// three [boom, arm, bucket].
 struct Limits {
   Eigen::Vector3d cylinder_length_min{2.02, 2.5, 1.7};
   Eigen::Vector3d cylinder_length_max{3.5, 4.2, 2.85};
@@ -91,7 +92,7 @@ struct BucketCapacity {
   double theta_full = 2.9;
 };
 
-/// Steady-state modified LuGre (Stribeck) cylinder friction, per actuator (SPEC §4).
+/// Steady-state modified LuGre (Stribeck) cylinder friction, per actuator (docs/design.md, Plant).
 struct Friction {
   Eigen::Vector4d coulomb{3000.0, 2000.0, 2000.0, 1500.0};
   Eigen::Vector4d static_force{4000.0, 3000.0, 3000.0, 2200.0};  ///< JSON key `static`
@@ -101,7 +102,7 @@ struct Friction {
   double load_coefficient = 0.02;
 };
 
-/// Soil data for the Fundamental Earthmoving Equation (SPEC §4).
+/// Soil data for the Fundamental Earthmoving Equation (docs/design.md, Plant).
 struct Soil {
   double density = 1800.0;
   double cohesion = 15000.0;
@@ -112,7 +113,7 @@ struct Soil {
 };
 
 /// One excavator. The default-constructed value is the `hx300l_class` machine of
-/// `data/hx300l_class.json` (SPEC §2), number for number.
+/// `data/hx300l_class.json` (docs/design.md, The machine), number for number.
 struct MachineParameters {
   std::string name = "hx300l_class";
   std::string description =
@@ -130,7 +131,7 @@ struct MachineParameters {
   Soil soil;
 };
 
-/// The default machine (SPEC §2).
+/// The default machine (docs/design.md, The machine).
 inline MachineParameters hx300l_class() { return MachineParameters{}; }
 
 namespace detail {

@@ -1,7 +1,7 @@
 #pragma once
 /// @file pump_flow.hpp
-/// @brief The pump flows of eq. (10d) (SPEC §3) for the global planner: the exact flows, and
-///        their description as a maximum of linear functions, which bounds the flow of a
+/// @brief The pump flows of eq. (10d) (docs/design.md, eq. (10)) for the global planner: the exact
+///        flows, and their description as a maximum of linear functions, which bounds the flow of a
 ///        whole Bernstein curve by linear rows on its derivative control points.
 ///
 /// f_i(q̇) = Σ_j A⁺_ij max(q̇_j, 0) + A⁻_ij max(−q̇_j, 0) (the formula of local/constraints.hpp,

@@ -52,8 +52,8 @@ struct SensorNoise {
 /// @brief Settings of Plant. `PlantOptions::passive()` switches off everything dissipative.
 struct PlantOptions {
   double dt = 1e-3;             ///< default step, s
-  bool friction = true;         ///< cylinder friction (SPEC §4)
-  bool soil = true;             ///< FEE soil force (SPEC §4)
+  bool friction = true;         ///< cylinder friction (docs/design.md, Plant)
+  bool soil = true;             ///< FEE soil force (docs/design.md, Plant)
   bool payload = true;          ///< digging gathers soil into the bucket (its mass enters eq. 2)
   bool terrain_cut = true;      ///< a finished dig lowers the surface the soil force sees
   std::optional<Friction> friction_parameters;  ///< overrides the machine's friction data

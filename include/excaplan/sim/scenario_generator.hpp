@@ -1,6 +1,6 @@
 #pragma once
 /// @file scenario_generator.hpp
-/// @brief Random dig scenarios for robustness sweeps (issue 10, item 5): from a seed and an
+/// @brief Random dig scenarios for robustness sweeps: from a seed and an
 ///        index, deterministically, a terrain of degree ≤ 3 (flat, slope, mound, hollow, wave),
 ///        a dig region within the machine's reach (some at its edge), a target above or below
 ///        one bucket depth, a soil between loose sand and hard clay, start and dump poses.
@@ -21,7 +21,7 @@
 /// 4.5–7.5 m and 5–7 m), which keeps that corridor short.
 ///
 /// The result is plain data in the core (no JSON): excaplan_sweep writes it as a scenario file
-/// (SPEC §9) that excaplan_sim --scenario replays.
+/// (docs/design.md, Scenario files) that excaplan_sim --scenario replays.
 
 #include "excaplan/common.hpp"
 #include "excaplan/env/polynomial.hpp"
@@ -106,7 +106,7 @@ struct GeneratedScenario {
   /// The terrain's polynomials, a_0 … a_3 in x (kept for writing the scenario file).
   Eigen::VectorXd surface_coefficients, target_coefficients;
   int passes = 1;
-  double dt_plant = 0.001, dt_mpc = 0.02;  ///< SPEC §7 defaults
+  double dt_plant = 0.001, dt_mpc = 0.02;  ///< defaults (docs/design.md, Scenario files)
   int horizon = 50;
 
   SurfaceShape surface_shape = SurfaceShape::flat;

@@ -1,29 +1,15 @@
 #pragma once
 /// @file al_ddp.hpp
 /// @brief Constrained augmented-Lagrangian DDP (AL-iLQR), generic over the problem's sizes:
-///        the solver of the local planner (SPEC §6).
+///        the solver of the local planner (docs/design.md, AL-DDP solver).
 ///
 /// Problem: minimise  sum_k l_k(x_k, u_k) + l_N(x_N)
 ///          subject to x_{k+1} = f_k(x_k, u_k), x_0 given,
 ///                     c_k(x_k, u_k) <= 0 (k = 0..N-1),  c_N(x_N) <= 0.
 ///
-/// Method: every inequality gets a multiplier lambda >= 0 and a penalty mu > 0 of its own, and
-/// enters the merit in Powell-Hestenes-Rockafellar form
-///          psi(c) = mu/2 max(0, c + lambda/mu)^2 - lambda^2/(2 mu).
-/// The inner loop is iLQR (Gauss-Newton: second derivatives of f and c are not used unless the
-/// problem offers constraint curvature) on that merit: a Riccati-like backward pass with
-/// Levenberg regularisation of Q_uu, whose model carries mu g g' only for the constraints with
-/// c + lambda/mu > 0 (a semi-smooth Newton step on the piecewise-quadratic merit), then a
-/// closed-loop forward rollout. For LTI problems the step length minimises a per-term model
-/// of the merit along the step exactly (kinks included), checked by Armijo; otherwise it
-/// backtracks (Armijo). Multipliers lambda <- max(0, lambda + mu c) are updated whenever the inner
-/// problem is solved: after a full step that changed no constraint's activity (real-time
-/// iteration style, one backward pass per update in the warm-started regime), when the
-/// predicted decrease becomes small, or after inner_iterations steps. mu grows only for
-/// constraints whose violation did not fall enough between two such updates, and relaxes
-/// toward its initial value at the start of every solve. The best iterate in the exact
-/// penalty merit J + nu max(0, violation - tol), nu = max(2 ||lambda||_1, |J(start)|), is
-/// what solve() leaves behind and reports unless it converged.
+/// Method: a multiplier and a penalty per inequality in Powell-Hestenes-Rockafellar form, an
+/// iLQR (Gauss-Newton) inner loop on that merit, and the best iterate returned unless it
+/// converged; the details are in docs/design.md, AL-DDP solver.
 ///
 /// The Problem concept (all members const noexcept; Eigen fixed-size types as in DdpTypes):
 /// @code

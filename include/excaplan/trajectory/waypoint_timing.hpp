@@ -1,7 +1,7 @@
 #pragma once
 /// @file waypoint_timing.hpp
-/// @brief Timing of the phase-2 waypoints L_0 … L_n (SPEC §5: "phase 2 is timed by the
-///        planner"): segment durations from the velocity limits and a digging-speed factor,
+/// @brief Timing of the phase-2 waypoints L_0 … L_n (docs/design.md,
+///        Phase-2 timing): segment durations from the velocity limits and a digging-speed factor,
 ///        then a C² cubic spline in time through the waypoints with prescribed end velocities,
 ///        so that phase 1 ends and phase 3 starts with matching position and velocity.
 ///
