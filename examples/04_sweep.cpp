@@ -1,4 +1,4 @@
-// excaplan_sweep: the closed loop on many generated scenarios (issue 10, item 5). Each scenario
+// excaplan_sweep: the closed loop on many generated scenarios. Each scenario
 // (sim/scenario_generator.hpp: terrain, region, target, soil, poses from a seed and an index)
 // is written as a scenario file and run as excaplan_sim would run it (global plan, then the
 // closed loop for --passes passes), in its own worker process, --jobs at a time.
@@ -185,7 +185,7 @@ Row parameter_row(const GeneratedScenario& g) {
   return r;
 }
 
-/// The scenario file (SPEC §9) of a generated scenario; excaplan_sim --scenario replays it.
+/// The scenario file (docs/design.md, Scenario files) of a generated scenario; excaplan_sim --scenario replays it.
 io::Json scenario_json(const GeneratedScenario& g, int passes) {
   const Soil& s = g.machine.soil;
   io::Json j;

@@ -95,7 +95,7 @@ TEST_CASE("Polynomial validation and roots", "[polynomial]") {
   CHECK(Polynomial{2.0}.real_roots(-5.0, 5.0).empty());
 }
 
-TEST_CASE("Terrain accepts the SPEC scenarios and a target touching the surface", "[terrain]") {
+TEST_CASE("Terrain accepts the shipped scenarios and a target touching the surface", "[terrain]") {
   const Terrain shallow(Polynomial{0.0}, Polynomial{-0.4}, 4.5, 9.5);
   const Terrain deep(Polynomial{0.0}, Polynomial{-3.0}, 4.5, 9.5);
   CHECK(deep.surface_height(5.0) == 0.0);

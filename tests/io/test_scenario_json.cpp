@@ -39,7 +39,7 @@ std::string error_of(Edit&& edit) {
 
 }  // namespace
 
-TEST_CASE("scenario: the shipped files load with the numbers of SPEC 8", "[scenario]") {
+TEST_CASE("scenario: the shipped files load with the numbers of the paper's scenarios", "[scenario]") {
   for (const char* name : {"shallow", "deep"}) {
     INFO(name);
     const io::Scenario s = io::load_scenario(scenario_file(name));

@@ -11,7 +11,7 @@ namespace {
 const double kDeg = M_PI / 180.0;
 }
 
-TEST_CASE("the scenario start pose puts the tip at x 6.0, z 2.0, theta 1.2 (SPEC section 8)", "[kinematics]") {
+TEST_CASE("the scenario start pose puts the tip at x 6.0, z 2.0, theta 1.2", "[kinematics]") {
   const Eigen::Vector4d q(1.2, -43.6 * kDeg, 120.1 * kDeg, -7.7 * kDeg);
   const Eigen::Vector3d E = default_model().tip_pose(q);
   CHECK(E(0) == Approx(6.0).margin(0.01));
@@ -31,7 +31,7 @@ TEST_CASE("sign conventions: zero angles stretch the chain along +x, theta = pi/
   CHECK(raised.arm_pin(1) > g.boom_foot_in_cabin(1));
 }
 
-TEST_CASE("reach at ground and dig depth of SPEC section 2", "[kinematics]") {
+TEST_CASE("reach at ground and dig depth of the default machine", "[kinematics]") {
   const Model& m = default_model();
   double reach = 0.0, depth = 0.0;
   const Eigen::Vector4d lo = m.linkage().theta_min(), hi = m.linkage().theta_max();

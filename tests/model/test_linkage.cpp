@@ -31,7 +31,7 @@ TEST_CASE("g_theta(g_L(L)) = L over the strokes", "[linkage]") {
   }
 }
 
-TEST_CASE("stroke ends map to the joint ranges of SPEC section 2", "[linkage]") {
+TEST_CASE("stroke ends map to the joint ranges of the default machine", "[linkage]") {
   const Linkage& l = default_model().linkage();
   CHECK(l.theta_min()(kBoom) == Approx(-56.7 * kDeg).margin(0.1 * kDeg));
   CHECK(l.theta_max()(kBoom) == Approx(49.4 * kDeg).margin(0.1 * kDeg));

@@ -250,7 +250,7 @@ double vector_error(const Eigen::Vector4d& a, const Eigen::Vector4d& b, const Ei
 
 }  // namespace
 
-TEST_CASE("the rigid-body reference follows SPEC §1-§2 and its velocities are right", "[dynamics][reference]") {
+TEST_CASE("the rigid-body reference follows the frames and signs and its velocities are right", "[dynamics][reference]") {
   const int which = GENERATE(0, 1);
   const MachineParameters& p = machine(which).parameters;
   INFO("machine " << machine(which).name);

@@ -120,7 +120,7 @@ struct MachineParameters {
       "30-t class hydraulic excavator (Hyundai HX300L class). Boom and arm lengths and bucket "
       "capacity follow the HX300-series data sheet; pin positions, masses and inertias are "
       "engineering estimates consistent with a 30-t machine. SI units, angles in radians. Planar "
-      "points are [x, z] in the named frame; see SPEC.md section 1 for frames and signs.";
+      "points are [x, z] in the named frame; see docs/design.md, Frames and signs.";
   double gravity = 9.81;
   Geometry geometry;
   Inertia inertia;
