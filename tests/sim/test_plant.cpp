@@ -200,7 +200,9 @@ TEST_CASE("a dig cuts the terrain along the tip path and fills the bucket up to 
       // The surface the soil force sees is the one from before the dig until the dig ends.
       terrain_unchanged_while_digging = terrain_unchanged_while_digging && p.terrain().heights() == before.heights();
     }
-    payload_within_cap = payload_within_cap && p.payload_volume() <= p.capacity() + 1e-12;
+    // Out of the soil the bucket holds V_cap(theta); in it, up to V_max.
+    const double cap = p.digging() ? m.parameters().bucket_capacity.volume_max : p.capacity();
+    payload_within_cap = payload_within_cap && p.payload_volume() <= cap + 1e-12;
     was_digging = was_digging || p.digging();
   };
   const test::LoopResult r = test::run_closed_loop(plant, observer, pid, ref, ref.duration() + 0.3, true, false, watch);
@@ -241,9 +243,10 @@ TEST_CASE("a dig cuts the terrain along the tip path and fills the bucket up to 
   CHECK(l.spilled > 0.0);
   CHECK(plant.payload_volume() == Approx(l.removed - l.spilled).epsilon(1e-12));
   CHECK(plant.payload_volume() > 0.8 * v_max);
-  CHECK(plant.payload_mass() == Approx(m.parameters().payload.soil_density * plant.payload_volume()));
-  // The mass is in the dynamics: the last step ran with the payload's mass.
-  CHECK(plant.true_disturbance().payload_mass == Approx(plant.payload_mass()).epsilon(1e-6));
+  // The mass is what the bucket carries, min(V_p, V_cap(theta)) (the tip may still be in the
+  // heap, where the ground holds the rest); the last step ran with it (V_cap moves within a step).
+  CHECK(plant.payload_mass() == Approx(m.parameters().payload.soil_density * plant.carried_volume()));
+  CHECK(plant.true_disturbance().payload_mass == Approx(plant.payload_mass()).epsilon(1e-3));
   // The FL-PID with the observer digs where it was told to while the bucket fills (measured
   // 0.013 m); then the heap the full bucket pushes ahead of it slows the exit (tip RMS over
   // the whole run measured 0.19 m).

@@ -263,7 +263,7 @@ TEST_CASE("soil is conserved: terrain + bucket + dumped is constant over an over
   CHECK(spilled_while_digging > 0.0);  // a full bucket pushes a heap ahead of it
   CHECK(l.spilled_off_profile == 0.0);
   CHECK(plant.payload_volume() == Approx(l.removed - l.spilled).epsilon(1e-12));
-  CHECK(plant.payload_volume() <= plant.capacity() + 1e-15);
+  CHECK(plant.payload_volume() <= (plant.digging() ? m.parameters().bucket_capacity.volume_max : plant.capacity()) + 1e-15);
   CHECK(drift < 1e-9);
   // Dumping moves the payload to the dumped account.
   const double payload = plant.payload_volume();

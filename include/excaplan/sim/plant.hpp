@@ -32,11 +32,14 @@
 /// every step lowers to min(surface, tip path) along the tip's segment. A dig starts when the
 /// tip goes below `terrain()` and ends when it comes back above; the end commits the cut,
 /// terrain() ← cut_surface(). The area each step removes from cut_surface(), times the bucket
-/// width, goes into the bucket. What exceeds V_cap(theta) (excavation_volume.hpp) spills at once
-/// onto cut_surface() ahead of the tip (the side away from the heel; spread by
-/// `spill_spread` and the repose angle), or,
-/// when the bucket is swung off the profile's plane, off the profile; so a full bucket pushes a
-/// heap ahead of it and opening the bucket pours it out. soil_ledger() keeps the balance
+/// width, goes into the bucket. What exceeds the bucket's capacity spills at once onto
+/// cut_surface() ahead of the tip; the capacity is V_cap(theta) (excavation_volume.hpp) out of
+/// the soil and the full V_max while digging (the ground holds the load in a bucket that is not
+/// yet curled), so the payload at the end of a dig is min(cut, V_cap(theta_end)) as the
+/// planners assume. It spills on the side away from the heel, spread by `spill_spread` and the
+/// repose angle, or off the profile when the bucket is swung off the profile's plane; so a full
+/// bucket pushes a heap ahead of it, a tip that leaves the soil with the bucket not curled drops
+/// what it cannot hold, and opening the bucket pours it out. soil_ledger() keeps the balance
 /// (soil_ledger.hpp). The payload's mass rho_payload V_p enters the dynamics through
 /// `payload_mass`.
 ///
@@ -71,6 +74,7 @@
 #include "excaplan/sim/pump_limit.hpp"
 #include "excaplan/sim/soil_ledger.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <ostream>
@@ -202,9 +206,13 @@ class Plant {
   DisturbanceLog disturbance_at(const Eigen::Vector4d& q, const Eigen::Vector4d& qdot, const Eigen::Vector4d& u,
                                 double t) const noexcept;
 
-  /// @brief Soil in the bucket V_p ≤ V_cap(theta), m³, and its mass, kg.
+  /// @brief Soil in the bucket V_p (≤ V_cap(theta) out of the soil, ≤ V_max in it), m³, and its
+  ///        mass, kg.
   double payload_volume() const noexcept { return payload_volume_; }
-  double payload_mass() const noexcept { return model_->payload_mass(payload_volume_); }
+  /// @brief The part the bucket carries, min(V_p, V_cap(theta)), m³, and its mass, kg: what
+  ///        enters the dynamics and the surcharge (in the soil the rest is held by the ground).
+  double carried_volume() const noexcept { return std::min(payload_volume_, capacity()); }
+  double payload_mass() const noexcept { return model_->payload_mass(carried_volume()); }
   /// @brief Where the soil went since construction: cut, spilled, dumped (soil_ledger.hpp).
   const SoilLedger& soil_ledger() const noexcept { return ledger_; }
   /// @brief Soil cut from the profile by the tip, m³ (cumulative).

@@ -300,7 +300,7 @@ EXCAPLAN_INLINE Vector8d Plant::rhs(const Vector8d& x, const Eigen::Vector4d& u,
   const Eigen::Vector4d f_fric = options_.friction ? friction_.force(qdot_L, u) : Eigen::Vector4d::Zero().eval();
   const Eigen::Vector4d f_stop = end_stop_force(ls.q_L, qdot_L, d.M, J, info != nullptr ? &info->stop_damping : nullptr);
   SoilForce soil;
-  if (options_.soil) soil = soil_.evaluate(q, qd, terrain_, payload_volume_);
+  if (options_.soil) soil = soil_.evaluate(q, qd, terrain_, carried_volume());
   const Eigen::Vector4d ext = options_.external.evaluate(t, q, qd);
   const Eigen::Vector4d delta = J.cwiseProduct(f_fric + f_stop) + soil.joint + ext;
   const Eigen::Vector4d rhs_tau = J.cwiseProduct(u) + delta - JointDynamics::nonlinear_effects_from(d, qd);
@@ -329,7 +329,10 @@ EXCAPLAN_INLINE Vector8d Plant::rhs(const Vector8d& x, const Eigen::Vector4d& u,
 }
 
 EXCAPLAN_INLINE void Plant::spill_excess() noexcept {
-  const double excess = payload_volume_ - capacity();
+  // In the soil the ground holds the load against the bucket up to its full volume; out of it
+  // V_cap(theta) applies (the planners' V = min(V_swept, V_cap(theta_end))).
+  const double cap = digging_ ? model_->parameters().bucket_capacity.volume_max : capacity();
+  const double excess = payload_volume_ - cap;
   if (!(excess > 0.0)) return;
   payload_volume_ -= excess;
   // Off the profile's plane when the swing turns the tip's track more than half a bucket width
