@@ -24,10 +24,10 @@ test::CosineWaypoints moving_reference(const Model& m) {
   return ref;
 }
 
-/// A plant whose only disturbance is the injected one (no friction, soil or payload).
+/// A plant whose only disturbance is the injected one (no friction, soil, payload or pump limits).
 PlantOptions injected_only() {
   PlantOptions o;
-  o.friction = o.soil = o.payload = o.terrain_cut = false;
+  o.friction = o.soil = o.payload = o.terrain_cut = o.pump_limits = false;
   return o;
 }
 

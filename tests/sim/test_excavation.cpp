@@ -109,9 +109,7 @@ TEST_CASE("excavation: one pass of each shipped scenario meets the issue's thres
   const ExcavationOptions options = deterministic_options(sc);
   const ExcavationResult run = simulate_excavation(model, sc.task, options);
   INFO(to_string(run.status) << ": " << run.message);
-  // A run beyond a limit says so. The deep pass's one exceedance is the plant's measured pump
-  // flow when the soil lets go at the end of the dig (2.4 %: the simulated pumps do not limit
-  // the flow yet); every plan, and every applied force and power, stays within 1e-3.
+  // A run beyond a limit says so; with the pump-limited plant neither pass exceeds one.
   REQUIRE((run.ok() || run.status == ExcavationStatus::limits_exceeded));
   REQUIRE(run.passes.size() == 1);
   const ClosedLoopStats& st = run.stats;
@@ -122,9 +120,8 @@ TEST_CASE("excavation: one pass of each shipped scenario meets the issue's thres
   CHECK(st.max_applied_violation.force <= 1e-3);
   CHECK(st.max_applied_violation.power <= 1e-3);
   CHECK(st.max_applied_violation.stroke <= 1e-3);
-  CHECK(st.max_applied_violation.flow <= (name == "deep" ? 0.035 : 1e-3));
+  CHECK(st.max_applied_violation.flow <= 1e-3);
   CHECK(run.ok() == (st.max_applied_violation.max() <= 1e-3 && st.max_violation.max() <= 1e-3));
-  if (!run.ok()) CHECK_THAT(run.message, Catch::Contains("exceeded flow"));
   CHECK(st.tip_rms_error() <= 0.05);
   CHECK(st.observer_rel_rms_error() <= 0.2);
   CHECK(run.total_volume() >= 1.0);
@@ -158,9 +155,9 @@ TEST_CASE("excavation: the closed-loop log obeys the plant dynamics, M_0 qddot +
   // force held over the step). The forward difference of the logged velocities over one RK4
   // step is the step's weighted mean acceleration, qddot_k + dt/2 · dddot q + O(dt²), so the
   // residual is M_0 · dt/2 · dddot q: dt times the bandwidth of the forces relative to them,
-  // small while they change smoothly (measured median 2e-5 of the force scale), up to ~1e-2
-  // where friction or soil contact switch within a step (the stiffness guard admits modes up to
-  // ~1/dt; measured p99 1.2e-3, max 1.2e-2).
+  // small while they change smoothly (measured median 2e-5 of the force scale), larger where
+  // friction or soil contact switch, or the pump limit cuts a cylinder's flow, within a step
+  // (measured p99 3.9e-4, max 0.061 with the pump-limited plant).
   const DynamicsResidual r = dynamics_residual(model, run.log, sc.sim.dt_plant);
   const double median = quantile(r.with_d, 0.5), p99 = quantile(r.with_d, 0.99);
   const double worst = *std::max_element(r.with_d.begin(), r.with_d.end());
@@ -169,7 +166,7 @@ TEST_CASE("excavation: the closed-loop log obeys the plant dynamics, M_0 qddot +
                                                   << "; without d: median " << median_without);
   CHECK(median <= 2e-4);
   CHECK(p99 <= 5e-3);
-  CHECK(worst <= 0.05);
+  CHECK(worst <= 0.1);
   // d is what closes the balance (sign and convention): without it the residual is the
   // disturbance itself (gravity of the payload, soil, friction), orders of magnitude larger.
   CHECK(median_without >= 30.0 * median);

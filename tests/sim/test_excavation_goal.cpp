@@ -210,7 +210,9 @@ TEST_CASE("excavation: max_passes and stalled are reported", "[excavation][multi
   options = deterministic(5);
   options.pass.fill = 0.3;
   options.stall_fraction = 100.0;
-  const ExcavationResult stalled = simulate_excavation(m, task, options);
+  global::GlobalTask deeper = task;
+  deeper.terrain = flat_task(0.8, 7.0, 9.0);
+  const ExcavationResult stalled = simulate_excavation(m, deeper, options);
   CHECK(stalled.status == ExcavationStatus::stalled);
   CHECK(stalled.passes.size() == 2);
   CHECK_THAT(stalled.message, Catch::Contains("passes 1 and 2"));

@@ -1,6 +1,6 @@
 #pragma once
 /// @file cylinder_friction.hpp
-/// @brief Steady-state modified LuGre (Stribeck) friction of the four actuators (SPEC §4), a
+/// @brief Steady-state modified LuGre (Stribeck) friction of the four actuators (docs/design.md, Plant), a
 ///        disturbance of the plant simulator only: planners and the observer never see it.
 ///
 /// Per coordinate j of q_L = [psi, L_B, L_A, L_K] (the swing column is in torque units, N·m
@@ -33,7 +33,7 @@ struct CylinderFrictionOptions {
   Eigen::Vector4d sign_smoothing = Eigen::Vector4d::Constant(1e-3);
 };
 
-/// @brief Steady-state Stribeck/LuGre cylinder friction (SPEC §4), double only (plant side).
+/// @brief Steady-state Stribeck/LuGre cylinder friction (docs/design.md, Plant), double only (plant side).
 class CylinderFriction {
  public:
   using Options = CylinderFrictionOptions;
@@ -47,7 +47,7 @@ class CylinderFriction {
   ///         a smoothing velocity ≤ 0.
   explicit CylinderFriction(const Friction& parameters, const Options& options = Options{});
 
-  /// @brief The friction law F_f(v) of coordinate j (same sign as v; SPEC §4).
+  /// @brief The friction law F_f(v) of coordinate j (same sign as v; docs/design.md, Plant).
   /// @param v cylinder velocity qdot_L,j (m/s; swing rad/s)
   /// @param actuator_force u_j, enters through mu_L |u_j|
   double magnitude(int j, double v, double actuator_force = 0.0) const noexcept {

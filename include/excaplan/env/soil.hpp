@@ -2,7 +2,7 @@
 /// @file soil.hpp
 /// @brief Soil–bucket interaction by the Fundamental Earthmoving Equation (FEE; Reece 1964,
 ///        McKyes 1985 "Soil Cutting and Tillage" ch. 4, as used for excavators by Luengo,
-///        Singh & Cannon 1998), a disturbance of the plant simulator only (SPEC §4).
+///        Singh & Cannon 1998), a disturbance of the plant simulator only (docs/design.md, Plant).
 ///
 /// While the bucket tip T is below the surface, at depth d = z_surf(E_x) − E_z > 0, the soil
 /// resists with the force of a flat blade of width w cutting a wedge of depth d:
@@ -135,7 +135,7 @@ struct SoilForce {
   bool in_contact() const noexcept { return status == SoilStatus::ok; }
 };
 
-/// @brief The FEE soil model of SPEC §4 (double only: plant side).
+/// @brief The FEE soil model (docs/design.md, Plant; double only: plant side).
 class SoilModel {
  public:
   using Options = SoilModelOptions;

@@ -70,7 +70,7 @@ struct ClosedLoopSample {
   bool saturated = false;
 };
 
-/// @brief Statistics of a run (issue 5's summary keys).
+/// @brief Statistics of a run (the summary keys).
 struct ClosedLoopStats {
   std::vector<double> mpc_solve_ms;  ///< every local-plan solve
   std::vector<int> mpc_iterations;   ///< DDP iterations of every local-plan solve

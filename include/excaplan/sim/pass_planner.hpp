@@ -14,9 +14,9 @@ namespace excaplan {
 /// @brief Settings of plan_next_pass().
 struct PassPlannerOptions {
   double layer_depth = 0.6;      ///< a pass cuts at most this far below the current ground, m
-  /// A window holds fill × V_max of material: less than a bucket, because the bucket holds less
-  /// than V_max until it curls at the end of the cut and the excess spills.
-  double fill = 0.85;
+  /// A window holds fill × V_max of material (the dig NLP then fills the bucket up to its
+  /// capacity at the final bucket angle).
+  double fill = 1.0;
   double done_tolerance = 0.03;  ///< soil thinner than this above the goal is left alone, m
   /// A window whose material is nowhere thicker than this is cut down to the goal itself (the
   /// grading pass), m.

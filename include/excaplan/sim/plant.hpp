@@ -146,7 +146,7 @@ struct DisturbanceLog {
   double payload_mass = 0.0;                                ///< kg, held over the step
 };
 
-/// @brief Plant simulator of eq. (2) with the disturbances of SPEC §4.
+/// @brief Plant simulator of eq. (2) with the disturbances of docs/design.md, Plant.
 class Plant {
  public:
   using Options = PlantOptions;
@@ -161,7 +161,7 @@ class Plant {
   Plant(const Model& model, HeightProfile terrain, const Options& options = Options{},
         const Eigen::Vector4d& q0 = default_pose());
 
-  /// @brief The scenario start pose of SPEC §8 with the swing at 0: tip at x 6.0, z 2.0.
+  /// @brief The scenario start pose (docs/design.md, Scenarios) with the swing at 0: tip at x 6.0, z 2.0.
   static Eigen::Vector4d default_pose() {
     return Eigen::Vector4d(0.0, -43.6 * M_PI / 180.0, 120.1 * M_PI / 180.0, -7.7 * M_PI / 180.0);
   }
