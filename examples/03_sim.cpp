@@ -64,7 +64,7 @@ int main(int argc, char** argv) {
       if (i + 1 >= argc) cli::fail(arg + " needs a value");
       return argv[++i];
     };
-    auto integer = [&](const std::string& text) {
+    auto integer = [&](const std::string& text, const std::string& or_else = "") {
       std::size_t used = 0;
       int n = 0;
       try {
@@ -72,7 +72,7 @@ int main(int argc, char** argv) {
       } catch (const std::exception&) {
         used = 0;
       }
-      if (used != text.size() || n < 1) cli::fail(arg + " takes a positive integer");
+      if (used != text.size() || n < 1) cli::fail(arg + " takes a positive integer" + or_else);
       return n;
     };
     if (arg == "--scenario") {
@@ -81,19 +81,7 @@ int main(int argc, char** argv) {
       out_dir = value();
     } else if (arg == "--passes") {
       const std::string text = value();
-      if (text == "auto") {
-        passes = 0;
-      } else {
-        std::size_t used = 0;
-        int n = 0;
-        try {
-          n = std::stoi(text, &used);
-        } catch (const std::exception&) {
-          used = 0;
-        }
-        if (used != text.size() || n < 1 || n > 10000) cli::fail("--passes takes a positive integer or auto");
-        passes = n;
-      }
+      passes = text == "auto" ? 0 : integer(text, " or auto");
     } else if (arg == "--backend") {
       backend_name = value();
     } else if (arg == "--mpc-budget-ms") {

@@ -69,4 +69,7 @@ if(EXCAPLAN_INSTALL)
   set_tests_properties(package/unknown_component PROPERTIES FIXTURES_REQUIRED excaplan_staged)
   set_tests_properties(package/install package/configure package/build package/run
     package/unknown_component PROPERTIES LABELS package)
+  # The header-only consumer's build is the longest test (minutes): a high cost makes ctest start
+  # its chain first, so that it overlaps the rest of the suite instead of trailing it.
+  set_tests_properties(package/install package/configure package/build PROPERTIES COST 10000)
 endif()
