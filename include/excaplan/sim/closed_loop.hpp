@@ -120,6 +120,8 @@ struct ClosedLoopStats {
   ///        (normalised); otherwise one sentence naming what was exceeded, when and, where the
   ///        loop can tell, why.
   std::string limit_report(double tolerance = 1e-3) const;
+  /// @brief Adds another run's statistics (e.g. one pass of several) to these.
+  void merge(const ClosedLoopStats& other);
   /// @brief Quantile q in [0, 1] of the MPC solve times, ms.
   double solve_ms_quantile(double q) const;
   double solve_ms_mean() const;

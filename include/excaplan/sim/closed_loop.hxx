@@ -31,6 +31,33 @@ EXCAPLAN_INLINE double ClosedLoopStats::iterations_quantile(double q) const {
   return s[k];
 }
 
+EXCAPLAN_INLINE void ClosedLoopStats::merge(const ClosedLoopStats& other) {
+  mpc_solve_ms.insert(mpc_solve_ms.end(), other.mpc_solve_ms.begin(), other.mpc_solve_ms.end());
+  mpc_iterations.insert(mpc_iterations.end(), other.mpc_iterations.begin(), other.mpc_iterations.end());
+  max_violation.merge(other.max_violation);
+  max_solver_violation.merge(other.max_solver_violation);
+  max_applied_violation.merge(other.max_applied_violation);
+  if (std::isnan(plan_exceeded_at)) plan_exceeded_at = other.plan_exceeded_at;
+  if (std::isnan(applied_exceeded_at)) applied_exceeded_at = other.applied_exceeded_at;
+  mpc_calls += other.mpc_calls;
+  mpc_not_solved += other.mpc_not_solved;
+  filtered_plans += other.filtered_plans;
+  filtered_stages += other.filtered_stages;
+  infeasible_stages += other.infeasible_stages;
+  max_filter_change = std::max(max_filter_change, other.max_filter_change);
+  mpc_unusable += other.mpc_unusable;
+  plant_steps += other.plant_steps;
+  saturated_steps += other.saturated_steps;
+  flow_limited_time += other.flow_limited_time;
+  tip_square_error_sum += other.tip_square_error_sum;
+  tip_samples += other.tip_samples;
+  observer_error_square_sum += other.observer_error_square_sum;
+  disturbance_square_sum += other.disturbance_square_sum;
+  simulated_time += other.simulated_time;
+  wall_time += other.wall_time;
+  plant_failures += other.plant_failures;
+}
+
 EXCAPLAN_INLINE std::string ClosedLoopStats::limit_report(double tolerance) const {
   const auto worst = [](const local::FamilyViolation& v, std::string& family) {
     double w = -1.0;

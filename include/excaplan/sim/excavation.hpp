@@ -106,11 +106,6 @@ ExcavationResult simulate_excavation(const Model& model, const global::GlobalTas
                                      const ExcavationOptions& options,
                                      const std::function<void(const PassResult&, int)>& on_pass = {});
 
-namespace detail {
-/// @brief Adds a pass's statistics to the run's.
-void merge_stats(ClosedLoopStats& total, const ClosedLoopStats& pass);
-}  // namespace detail
-
 }  // namespace excaplan
 
 #if EXCAPLAN_HEADER_ONLY

@@ -61,33 +61,6 @@ EXCAPLAN_INLINE double gap_to_target(const HeightProfile& surface, const Terrain
 
 namespace detail {
 
-EXCAPLAN_INLINE void merge_stats(ClosedLoopStats& total, const ClosedLoopStats& pass) {
-  total.mpc_solve_ms.insert(total.mpc_solve_ms.end(), pass.mpc_solve_ms.begin(), pass.mpc_solve_ms.end());
-  total.mpc_iterations.insert(total.mpc_iterations.end(), pass.mpc_iterations.begin(), pass.mpc_iterations.end());
-  total.max_violation.merge(pass.max_violation);
-  total.max_solver_violation.merge(pass.max_solver_violation);
-  total.max_applied_violation.merge(pass.max_applied_violation);
-  if (std::isnan(total.plan_exceeded_at)) total.plan_exceeded_at = pass.plan_exceeded_at;
-  if (std::isnan(total.applied_exceeded_at)) total.applied_exceeded_at = pass.applied_exceeded_at;
-  total.mpc_calls += pass.mpc_calls;
-  total.mpc_not_solved += pass.mpc_not_solved;
-  total.filtered_plans += pass.filtered_plans;
-  total.filtered_stages += pass.filtered_stages;
-  total.infeasible_stages += pass.infeasible_stages;
-  total.max_filter_change = std::max(total.max_filter_change, pass.max_filter_change);
-  total.mpc_unusable += pass.mpc_unusable;
-  total.plant_steps += pass.plant_steps;
-  total.saturated_steps += pass.saturated_steps;
-  total.flow_limited_time += pass.flow_limited_time;
-  total.tip_square_error_sum += pass.tip_square_error_sum;
-  total.tip_samples += pass.tip_samples;
-  total.observer_error_square_sum += pass.observer_error_square_sum;
-  total.disturbance_square_sum += pass.disturbance_square_sum;
-  total.simulated_time += pass.simulated_time;
-  total.wall_time += pass.wall_time;
-  total.plant_failures += pass.plant_failures;
-}
-
 // Ground + bucket + dumped + spilled away from the profile's plane, m³ (the plant's profile
 // over its whole grid): constant but for rounding.
 EXCAPLAN_INLINE double soil_total(const Plant& plant, double width) {
@@ -225,7 +198,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     loop->run(t + p.plan.trajectory.duration() + options.settle_time, p.stats,
               options.keep_log ? &result.log : nullptr);
     result.log_pass.resize(result.log.size(), pass);
-    detail::merge_stats(result.stats, p.stats);
+    result.stats.merge(p.stats);
     t = loop->time();
     p.end_time = t;
     plant.commit_cut();
