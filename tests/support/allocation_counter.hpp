@@ -28,7 +28,16 @@
 #include <cstdlib>
 #include <new>
 
-#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__)
+// GCC says ASan with __SANITIZE_ADDRESS__, clang only through __has_feature.
+#if defined(__SANITIZE_ADDRESS__)
+#define EXCAPLAN_TEST_UNDER_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define EXCAPLAN_TEST_UNDER_ASAN 1
+#endif
+#endif
+
+#if defined(__GLIBC__) && !defined(EXCAPLAN_TEST_UNDER_ASAN)
 #define EXCAPLAN_TEST_COUNTS_MALLOC 1
 // glibc's own entry points, so that the replacements below neither recurse nor count twice.
 extern "C" void* __libc_malloc(std::size_t);
