@@ -1,19 +1,29 @@
 // Quick start: plan one dig cycle of the deep scenario with the global planner, then drive a
 // simulated machine along it with a MotionController (local MPC + momentum observer + FL-PID)
 // and report how closely the bucket tip followed the plan. Exits 0 if the RMS is below 5 cm.
+// `--deterministic` drops the wall-clock budgets (the MPC and the NLPs run on their iteration
+// budgets), for slow or sanitized builds: a solve cut short by the clock tracks worse.
 #include <excaplan/excaplan.hpp>
 #include <excaplan/io/scenario_json.hpp>
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 
-int main() {
+int main(int argc, char** argv) {
   using namespace excaplan;
+  const bool deterministic = argc == 2 && std::strcmp(argv[1], "--deterministic") == 0;
+  if (argc > 1 && !deterministic) {
+    std::fprintf(stderr, "usage: excaplan_quickstart [--deterministic]\n");
+    return 2;
+  }
   const Model model;  // the default machine (HX300L class)
   const io::Scenario scenario = io::load_scenario(EXCAPLAN_SOURCE_DIR "/examples/scenarios/deep.json");
 
   // Global plan: approach, dig, carry to the dump pose (paper section III).
-  const global::GlobalPlan plan = global::GlobalPlanner(model).plan(scenario.task, nlp::Backend::ipopt);
+  global::GlobalPlannerOptions planning;
+  if (deterministic) planning.dig.solver.max_time = planning.approach.solver.max_time = planning.carry.solver.max_time = HUGE_VAL;
+  const global::GlobalPlan plan = global::GlobalPlanner(model, planning).plan(scenario.task, nlp::Backend::ipopt);
   if (!plan.success()) {
     std::fprintf(stderr, "global plan failed: %s\n", plan.message.c_str());
     return 1;
@@ -22,7 +32,9 @@ int main() {
   // The simulated machine (friction, soil, payload) on the scenario's ground, and its controller.
   Plant plant(model, scenario.task.terrain.surface.to_profile(0.0, 12.0, 0.02), PlantOptions{},
               scenario.task.start_q_theta);
-  MotionController controller(model);
+  MotionControllerOptions options;
+  if (deterministic) options.local.max_time = 0.0;
+  MotionController controller(model, options);
   controller.set_reference(plan.trajectory);
   ControllerInput in{plant.time(), plant.q_theta(), plant.qdot_theta(), Eigen::Vector4d::Zero()};
   controller.reset(in);

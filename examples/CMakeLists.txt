@@ -12,7 +12,7 @@ endforeach()
 if(EXCAPLAN_BUILD_TESTS)
   # Plans the deep scenario's first cycle and drives the simulated machine along it; exits 0
   # if the tip followed within 5 cm RMS.
-  add_test(NAME examples/quickstart COMMAND excaplan_quickstart)
+  add_test(NAME examples/quickstart COMMAND excaplan_quickstart --deterministic)
   set_tests_properties(examples/quickstart PROPERTIES LABELS examples)
   add_test(NAME examples/inspect
     COMMAND excaplan_inspect --q-theta 1.2,-0.761,2.096,-0.134 --qdot-theta 0.1,0.2,-0.1,0.3)
