@@ -105,6 +105,40 @@ TEST_CASE("scenario: errors name the key and the problem", "[scenario][errors]")
              Contains("key 'machine'") && Contains("cannot open"));
 }
 
+TEST_CASE("scenario: sizes and steps are bounded, with a one-line message naming the key", "[scenario][errors][bounds]") {
+  using Catch::Contains;
+  // The cases a new user tried (issue 12): a run of over 120 s, a bare std::bad_alloc, and a
+  // planner failure with no word of the cause.
+  const std::string horizon = error_of([](Json& j) { j["sim"]["horizon"] = 100000; });
+  CHECK_THAT(horizon, Contains("key 'sim.horizon' = 100000 is above its bound 1000"));
+  const std::string dt = error_of([](Json& j) { j["sim"]["dt_plant"] = 1e-9; });
+  CHECK_THAT(dt, Contains("key 'sim.dt_plant' = 1e-09 s is outside [0.0001, 0.01] s"));
+  const std::string region = error_of([](Json& j) { j["terrain"]["x_max"] = 4.51; });
+  CHECK_THAT(region, Contains("keys 'terrain.x_min', 'terrain.x_max'") && Contains("[4.5, 4.51] m is shorter than 0.1 m"));
+  for (const std::string& m : {horizon, dt, region}) {
+    CHECK_THAT(m, Contains("scenario 'edited.json'"));
+    CHECK(m.find('\n') == std::string::npos);
+  }
+  CHECK_THAT(error_of([](Json& j) { j["passes"] = 1000; }), Contains("key 'passes' = 1000 is above its bound 100"));
+  CHECK_THAT(error_of([](Json& j) { j["sim"]["dt_plant"] = 0.02; }), Contains("key 'sim.dt_plant' = 0.02 s is outside"));
+  CHECK_THAT(error_of([](Json& j) { j["sim"]["dt_mpc"] = 1.0; }), Contains("key 'sim.dt_mpc' = 1 s is outside [0.0001, 0.2] s"));
+  CHECK_THAT(error_of([](Json& j) { j["terrain"]["x_min"] = -1e6; }), Contains("key 'terrain.x_min' = -1e+06 m is outside"));
+  CHECK_THAT(error_of([](Json& j) { j["terrain"]["x_max"] = 1e300; }), Contains("key 'terrain.x_max' = 1e+300 m is outside"));
+  CHECK_THAT(error_of([](Json& j) { j["sim"]["dt_plant"] = 0.0; }), Contains("key 'sim.dt_plant' must be positive"));
+  // The bounds themselves are allowed.
+  CHECK(error_of([](Json& j) {
+          j["sim"]["horizon"] = io::kMaxHorizon;
+          j["passes"] = io::kMaxPasses;
+        }) == "");
+  CHECK(error_of([](Json& j) {
+          j["sim"]["dt_plant"] = io::kMinDtPlant;
+          j["sim"]["dt_mpc"] = 0.2;
+          j["terrain"]["x_min"] = 7.0;
+          j["terrain"]["x_max"] = 7.0 + io::kMinRegionLength;
+        }) == "");
+  CHECK(error_of([](Json& j) { j["sim"]["dt_plant"] = io::kMaxDtPlant; }) == "");
+}
+
 TEST_CASE("scenario: terrain errors name the polynomial", "[scenario][errors]") {
   using Catch::Contains;
   CHECK_THAT(error_of([](Json& j) { j["terrain"]["target"] = {0.5}; }),

@@ -36,6 +36,11 @@
 /// with θ ≤ π, the overridden machine valid, passes and horizon positive integers,
 /// 0 < dt_plant ≤ dt_mpc with dt_mpc an integer multiple of dt_plant.
 ///
+/// Size bounds, so that a typo cannot ask for hours of simulation or gigabytes of log (each
+/// error names the key and the bound): passes ≤ kMaxPasses, horizon ≤ kMaxHorizon,
+/// dt_plant in [kMinDtPlant, kMaxDtPlant], dt_mpc ≤ kMaxDtMpc, |x_min|, |x_max| ≤ kMaxTerrainX
+/// and x_max − x_min ≥ kMinRegionLength.
+///
 /// scenario_from_json(), the overload on parsed JSON, is declared in json_value.hpp: this header
 /// does not include nlohmann/json.hpp in compiled mode.
 
@@ -47,6 +52,14 @@
 #include <string>
 
 namespace excaplan::io {
+
+inline constexpr int kMaxPasses = 100;             ///< "passes" (excavation stops at 60 in auto mode)
+inline constexpr int kMaxHorizon = 1000;           ///< "sim.horizon" (20 times the default 50)
+inline constexpr double kMinDtPlant = 1e-4;        ///< "sim.dt_plant", s (a tenth of the default)
+inline constexpr double kMaxDtPlant = 0.01;        ///< "sim.dt_plant", s
+inline constexpr double kMaxDtMpc = 0.2;           ///< "sim.dt_mpc", s (ten times the default)
+inline constexpr double kMaxTerrainX = 100.0;      ///< |"terrain.x_min"|, |"terrain.x_max"|, m
+inline constexpr double kMinRegionLength = 0.1;    ///< "terrain.x_max" − "terrain.x_min", m
 
 /// @brief Simulation settings of a scenario (docs/design.md, Scenario files).
 struct SimSettings {

@@ -46,11 +46,26 @@ EXCAPLAN_INLINE std::string file_stem(const std::string& path) {
   return dot == std::string::npos || dot == 0 ? base : base.substr(0, dot);
 }
 
-EXCAPLAN_INLINE int positive_integer(const JsonReader& r, const std::string& key) {
+// An integer in [1, max]; the message names the key and the bound.
+EXCAPLAN_INLINE int positive_integer(const JsonReader& r, const std::string& key, int max) {
   const double v = r.number(key);
-  if (!(v >= 1.0 && v <= 1e9 && std::floor(v) == v))
+  if (!(v >= 1.0 && std::floor(v) == v))
     excaplan::detail::raise("key '" + r.key_path(key) + "' must be a positive integer");
+  if (v > double(max))
+    excaplan::detail::raise("key '" + r.key_path(key) + "' = " + excaplan::detail::format_number(v) +
+                            " is above its bound " + std::to_string(max));
   return int(v);
+}
+
+// A number in [lo, hi] (finite by JsonReader::number); the message names the key and the range.
+EXCAPLAN_INLINE double bounded_number(const JsonReader& r, const std::string& key, double lo, double hi,
+                                      const char* unit) {
+  const double v = r.number(key);
+  if (!(v >= lo && v <= hi))
+    excaplan::detail::raise("key '" + r.key_path(key) + "' = " + excaplan::detail::format_number(v) + " " + unit +
+                            " is outside [" + excaplan::detail::format_number(lo) + ", " +
+                            excaplan::detail::format_number(hi) + "] " + unit);
+  return v;
 }
 
 EXCAPLAN_INLINE Eigen::VectorXd coefficients(const JsonReader& r, const std::string& key) {
@@ -233,7 +248,15 @@ EXCAPLAN_INLINE Scenario scenario_from_json_impl(const Json& j, const std::strin
 
   const JsonReader t = top.object("terrain");
   t.only({"surface", "target", "x_min", "x_max"});
-  const double x_min = t.number("x_min"), x_max = t.number("x_max");
+  // Within 100 m of the machine, and at least kMinRegionLength long: a shorter region holds
+  // no dig (1 cm failed in the planner's NLP, with no word of the cause).
+  const double x_min = bounded_number(t, "x_min", -kMaxTerrainX, kMaxTerrainX, "m");
+  const double x_max = bounded_number(t, "x_max", -kMaxTerrainX, kMaxTerrainX, "m");
+  // (x_min >= x_max is Terrain's error; 1e-9: [7, 7.1] is 0.1 m long.)
+  if (x_max > x_min && x_max - x_min < kMinRegionLength - 1e-9)
+    excaplan::detail::raise("keys 'terrain.x_min', 'terrain.x_max': the dig region [" +
+                            excaplan::detail::format_number(x_min) + ", " + excaplan::detail::format_number(x_max) +
+                            "] m is shorter than " + excaplan::detail::format_number(kMinRegionLength) + " m");
   TerrainCurve surface = terrain_curve(t, "surface", path, x_min, x_max);
   TerrainCurve target = terrain_curve(t, "target", path, x_min, x_max);
   try {
@@ -245,8 +268,9 @@ EXCAPLAN_INLINE Scenario scenario_from_json_impl(const Json& j, const std::strin
   const Limits& lim = sc.machine.limits;
   const auto check_swing = [&](double psi, const std::string& key) {
     if (psi < lim.swing_angle_min || psi > lim.swing_angle_max)
-      excaplan::detail::raise("key '" + key + "' = " + std::to_string(psi) + " is outside the swing limits [" +
-                              std::to_string(lim.swing_angle_min) + ", " + std::to_string(lim.swing_angle_max) + "]");
+      excaplan::detail::raise("key '" + key + "' = " + excaplan::detail::format_number(psi) +
+                              " is outside the swing limits [" + excaplan::detail::format_number(lim.swing_angle_min) +
+                              ", " + excaplan::detail::format_number(lim.swing_angle_max) + "]");
   };
   sc.task.swing_dig = top.number("swing_dig");
   check_swing(sc.task.swing_dig, "swing_dig");
@@ -274,14 +298,15 @@ EXCAPLAN_INLINE Scenario scenario_from_json_impl(const Json& j, const std::strin
                             ": the machine cannot put its bucket tip at [" + std::to_string(sc.task.dump_tip(0)) + ", " +
                             std::to_string(sc.task.dump_tip(1)) + ", " + std::to_string(sc.task.dump_tip(2)) + "]");
 
-  sc.passes = positive_integer(top, "passes");
+  sc.passes = positive_integer(top, "passes", kMaxPasses);
 
   const JsonReader s = top.object("sim");
   s.only({"dt_plant", "dt_mpc", "horizon"});
   sc.sim.dt_plant = s.number("dt_plant");
-  sc.sim.dt_mpc = s.number("dt_mpc");
-  sc.sim.horizon = positive_integer(s, "horizon");
   if (!(sc.sim.dt_plant > 0.0)) excaplan::detail::raise("key 'sim.dt_plant' must be positive");
+  sc.sim.dt_plant = bounded_number(s, "dt_plant", kMinDtPlant, kMaxDtPlant, "s");
+  sc.sim.dt_mpc = bounded_number(s, "dt_mpc", kMinDtPlant, kMaxDtMpc, "s");
+  sc.sim.horizon = positive_integer(s, "horizon", kMaxHorizon);
   if (!(sc.sim.dt_mpc >= sc.sim.dt_plant))
     excaplan::detail::raise("key 'sim.dt_mpc' must not be below 'sim.dt_plant'");
   const double ratio = sc.sim.dt_mpc / sc.sim.dt_plant;
