@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <iostream>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 
 namespace {
@@ -25,12 +26,16 @@ Eigen::Vector4d parse_vector(const std::string& flag, const std::string& text) {
   std::stringstream ss(text);
   std::string item;
   int n = 0;
+  // getline drops a trailing empty field: "1,2,3,4," would pass as four numbers.
+  if (text.empty() || text.back() == ',') fail(flag + " takes exactly 4 comma-separated numbers");
   while (std::getline(ss, item, ',')) {
     if (n == 4) fail(flag + " takes exactly 4 comma-separated numbers");
     std::size_t used = 0;
     double x = 0.0;
     try {
       x = std::stod(item, &used);
+    } catch (const std::out_of_range&) {
+      fail(flag + ": '" + item + "' is not a finite number");
     } catch (const std::exception&) {
       fail(flag + ": '" + item + "' is not a number");
     }
@@ -74,8 +79,17 @@ int main(int argc, char** argv) {
   }
   if (have_theta == have_L) fail("give exactly one of --q-theta and --q-L");
 
+  MachineParameters parameters;
   try {
-    const Model model(io::load_machine(machine));
+    parameters = io::load_machine(machine);
+  } catch (const std::exception& e) {
+    // The reader names the key; say which file it was in, unless it already did.
+    std::string why = e.what();
+    if (why.rfind("excaplan: ", 0) == 0) why.erase(0, 10);
+    fail(why.find(machine) == std::string::npos ? "--machine '" + machine + "': " + why : why);
+  }
+  try {
+    const Model model(parameters);
     const Linkage& linkage = model.linkage();
     if (have_theta) {
       const LinkageStatus s = linkage.try_cylinder_lengths(q_theta, q_L);

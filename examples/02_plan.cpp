@@ -1,7 +1,10 @@
 // excaplan_plan: the global plan of one dig cycle (paper section III) for a scenario file.
 //
 //   excaplan_plan --scenario FILE [--backend ipopt|nlopt] [--out DIR] [--join zero|continuous]
+//                 [--deterministic]
 //
+// --deterministic drops the NLPs' wall-clock limits (the dig's default is 2 s), so that a run
+// is the same on a loaded machine (plan_time_s still reports the wall time).
 // Writes into DIR (default "."; created if missing):
 //   summary.json          scenario, status, message, backend, volume_m3, swept_volume_m3,
 //                         volume_ratio (V / V_max), plan_time_s (wall time of all three phases),
@@ -17,6 +20,7 @@
 #include "excaplan/nlp/solve.hpp"
 
 #include <iostream>
+#include <limits>
 #include <memory>
 #include <string>
 
@@ -27,6 +31,7 @@ int main(int argc, char** argv) {
   using cli::open_out;
   cli::program_name() = "excaplan_plan";
   std::string scenario_path, out_dir = ".", backend_name = "ipopt", join = "continuous";
+  bool deterministic = false;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     auto value = [&]() -> std::string {
@@ -41,9 +46,11 @@ int main(int argc, char** argv) {
       out_dir = value();
     } else if (arg == "--join") {
       join = value();
+    } else if (arg == "--deterministic") {
+      deterministic = true;
     } else if (arg == "--help" || arg == "-h") {
       std::cout << "usage: excaplan_plan --scenario FILE [--backend ipopt|nlopt] [--out DIR] "
-                   "[--join zero|continuous]\n";
+                   "[--join zero|continuous] [--deterministic]\n";
       return 0;
     } else {
       fail("unknown argument '" + arg + "'");
@@ -70,6 +77,10 @@ int main(int argc, char** argv) {
     model = std::make_unique<Model>(scenario.machine);
     global::GlobalPlannerOptions options;
     options.join_velocity = join_velocity;
+    if (deterministic) {
+      const double no_limit = std::numeric_limits<double>::infinity();
+      options.dig.solver.max_time = options.approach.solver.max_time = options.carry.solver.max_time = no_limit;
+    }
     const global::GlobalPlanner planner(*model, options);
     plan = planner.plan(scenario.task, backend);
   } catch (const std::exception& e) {

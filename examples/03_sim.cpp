@@ -28,6 +28,7 @@
 #include "excaplan/sim/excavation.hpp"
 
 #include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -123,7 +124,13 @@ int main(int argc, char** argv) {
 
   // The planners' nominal model and the plant share the machine's geometry and inertia; only
   // the plant knows friction, soil and payload.
-  const Model model(scenario.machine);
+  std::unique_ptr<Model> model_storage;
+  try {
+    model_storage = std::make_unique<Model>(scenario.machine);
+  } catch (const std::exception& e) {
+    cli::fail(e.what());
+  }
+  const Model& model = *model_storage;
   ExcavationOptions options;
   options.passes = passes;
   options.backend = backend;
@@ -223,7 +230,7 @@ int main(int argc, char** argv) {
                      {"wall_area_m2", goal.wall_area},
                      {"departures_m", departures},
                      {"max_wall_slope_deg", options.goal.max_wall_slope * 180.0 / M_PI}};
-  const GoalGap final_gap = goal_gap(run.surfaces.back(), goal);
+  const GoalGap final_gap = run.surfaces.empty() ? GoalGap{} : goal_gap(run.surfaces.back(), goal);
   summary["final_gap_to_goal_m"] = {{"mean_abs", final_gap.mean_abs}, {"max_abs", final_gap.max_abs},
                                     {"max_above", final_gap.max_above}, {"max_below", final_gap.max_below}};
   summary["remaining_volume_m3"] = final_gap.remaining_area * model.geometry().bucket_width;
@@ -252,5 +259,9 @@ int main(int argc, char** argv) {
   }
   summary["per_pass"] = per_pass;
   cli::open_out(dir + "summary.json") << summary.dump(2) << '\n';
-  return run.ok() ? 0 : 1;
+  if (!run.ok()) {
+    std::cerr << "excaplan_sim: " << to_string(run.status) << (run.message.empty() ? "" : ": ") << run.message << '\n';
+    return 1;
+  }
+  return 0;
 }

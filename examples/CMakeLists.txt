@@ -14,51 +14,51 @@ if(EXCAPLAN_BUILD_TESTS)
   # if the tip followed within 5 cm RMS.
   add_test(NAME examples/quickstart COMMAND excaplan_quickstart --deterministic)
   set_tests_properties(examples/quickstart PROPERTIES LABELS examples)
+  # expect_exit.cmake checks the exit status and a regular expression in the output together.
+  # Good input: exit 0, the JSON object with its input echoed and the keys that follow it.
   add_test(NAME examples/inspect
-    COMMAND excaplan_inspect --q-theta 1.2,-0.761,2.096,-0.134 --qdot-theta 0.1,0.2,-0.1,0.3)
-  set_tests_properties(examples/inspect PROPERTIES
-    PASS_REGULAR_EXPRESSION "\"h_L\"" LABELS examples)
+    COMMAND ${CMAKE_COMMAND} -DEXIT=0
+            "-DMATCH=\"machine\": \"hx300l_class\".*\"q_theta\": \\[[^0-9-]*1\\.2,[^0-9-]*-0\\.761,[^0-9-]*2\\.096,[^0-9-]*-0\\.134[^0-9].*\"tip\""
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake --
+            $<TARGET_FILE:excaplan_inspect> --q-theta 1.2,-0.761,2.096,-0.134 --qdot-theta 0.1,0.2,-0.1,0.3)
   add_test(NAME examples/inspect_machine_file
-    COMMAND excaplan_inspect --machine ${PROJECT_SOURCE_DIR}/data/hx300l_class.json --q-L 0,3.0,3.5,2.2)
-  set_tests_properties(examples/inspect_machine_file PROPERTIES
-    PASS_REGULAR_EXPRESSION "\"M_L\"" LABELS examples)
-  add_test(NAME examples/inspect_out_of_stroke COMMAND excaplan_inspect --q-L 0,3.0,5.0,2.2)
-  set_tests_properties(examples/inspect_out_of_stroke PROPERTIES WILL_FAIL TRUE LABELS examples)
-  add_test(NAME examples/inspect_bad_number COMMAND excaplan_inspect --q-theta 0,nan,1,0)
-  set_tests_properties(examples/inspect_bad_number PROPERTIES WILL_FAIL TRUE LABELS examples)
+    COMMAND ${CMAKE_COMMAND} -DEXIT=0
+            "-DMATCH=\"M_L\".*\"q_L\": \\[[^0-9-]*0\\.0,[^0-9-]*3\\.0,[^0-9-]*3\\.5,[^0-9-]*2\\.2[^0-9]"
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake --
+            $<TARGET_FILE:excaplan_inspect> --machine ${PROJECT_SOURCE_DIR}/data/hx300l_class.json --q-L 0,3.0,3.5,2.2)
+  set_tests_properties(examples/inspect examples/inspect_machine_file PROPERTIES LABELS examples)
 endif()
 
 if(EXCAPLAN_BUILD_TESTS)
-  add_test(NAME examples/plan_shallow
-    COMMAND excaplan_plan --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json --backend ipopt
-            --out ${PROJECT_BINARY_DIR}/examples_out/plan_shallow)
-  set_tests_properties(examples/plan_shallow PROPERTIES LABELS examples)
-  foreach(program plan sim)
-    add_test(NAME examples/${program}_bad_key
-      COMMAND excaplan_${program} --scenario ${PROJECT_SOURCE_DIR}/tests/data/bad_key_scenario.json
-              --out ${PROJECT_BINARY_DIR}/examples_out/bad)
-    # Non-zero exit with a message naming the key.
-    set_tests_properties(examples/${program}_bad_key PROPERTIES LABELS examples
-      PASS_REGULAR_EXPRESSION "terrain.x_maxx")
+  # The plans run with --deterministic (no wall-clock limit on the NLPs), so that a loaded
+  # machine or the sanitizers cannot turn them into max_time; exit 0, the three files, and a
+  # solved plan in the summary.
+  foreach(case "plan_shallow;shallow;ipopt" "plan_deep_nlopt;deep;nlopt")
+    list(GET case 0 _name)
+    list(GET case 1 _scenario)
+    list(GET case 2 _backend)
+    set(_plan_out ${PROJECT_BINARY_DIR}/examples_out/${_name})
+    add_test(NAME examples/${_name}
+      COMMAND ${CMAKE_COMMAND} -DOUT=${_plan_out} "-DFILES=summary.json;phase2_waypoints.csv;global_trajectory.csv"
+              -DMATCH_FILE=summary.json "-DMATCH=\"backend\": \"${_backend}\";\"status\": \"(solved|acceptable)\""
+              -DROWS_FILE=global_trajectory.csv -DMIN_ROWS=100
+              -P ${CMAKE_CURRENT_SOURCE_DIR}/run_and_check.cmake --
+              $<TARGET_FILE:excaplan_plan> --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/${_scenario}.json
+              --backend ${_backend} --deterministic --out ${_plan_out})
+    set_tests_properties(examples/${_name} PROPERTIES LABELS examples)
   endforeach()
-  add_test(NAME examples/plan_deep_nlopt
-    COMMAND excaplan_plan --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/deep.json --backend nlopt
-            --out ${PROJECT_BINARY_DIR}/examples_out/plan_deep_nlopt)
-  set_tests_properties(examples/plan_deep_nlopt PROPERTIES LABELS examples)
-  add_test(NAME examples/plan_bad_backend
-    COMMAND excaplan_plan --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json --backend snopt
-            --out ${PROJECT_BINARY_DIR}/examples_out/bad)
-  # Non-zero exit with a message naming the back end.
-  set_tests_properties(examples/plan_bad_backend PROPERTIES LABELS examples
-    PASS_REGULAR_EXPRESSION "unknown NLP back end 'snopt'")
-  # One closed-loop pass; passes if the program exits 0 and writes its summary with status ok.
+  # One closed-loop pass, deterministic (the MPC on its iteration budgets): exit 0, the files, a
+  # log with rows, and in the summary the status, no unusable MPC plan and plans within the
+  # limits to 1e-7 (measured: 0 in every family).
   set(_sim_out ${PROJECT_BINARY_DIR}/examples_out/sim_shallow_one_pass)
   add_test(NAME examples/sim_shallow_one_pass
     COMMAND ${CMAKE_COMMAND} -DOUT=${_sim_out} "-DFILES=summary.json;log.csv;terrain.csv"
-            -DMATCH_FILE=summary.json "-DMATCH=\"status\": \"(max_passes|target_reached)\""
+            -DMATCH_FILE=summary.json
+            "-DMATCH=\"status\": \"(max_passes|target_reached)\";\"mpc_unusable\": 0,;\"passes\": 1,;\"max_violation\": {[^}]*\"flow\": (0\\.0|[0-9.]+e-(0[7-9]|[1-9][0-9])),[^}]*\"force\": (0\\.0|[0-9.]+e-(0[7-9]|[1-9][0-9])),[^}]*\"power\": (0\\.0|[0-9.]+e-(0[7-9]|[1-9][0-9])),[^}]*\"stroke\": (0\\.0|[0-9.]+e-(0[7-9]|[1-9][0-9]))[^0-9]"
+            -DROWS_FILE=log.csv -DMIN_ROWS=1000
             -P ${CMAKE_CURRENT_SOURCE_DIR}/run_and_check.cmake --
             $<TARGET_FILE:excaplan_sim> --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json
-            --passes 1 --out ${_sim_out})
+            --passes 1 --log-every 10 --deterministic --out ${_sim_out})
   set_tests_properties(examples/sim_shallow_one_pass PROPERTIES LABELS examples)
   # --passes auto digs a small trench until the goal is reached (or says why not).
   set(_auto_out ${PROJECT_BINARY_DIR}/examples_out/sim_small_trench_auto)
@@ -77,6 +77,72 @@ if(EXCAPLAN_BUILD_TESTS)
               --passes ${bad} --out ${PROJECT_BINARY_DIR}/examples_out/bad)
     set_tests_properties(examples/sim_bad_passes_${bad} PROPERTIES LABELS examples)
   endforeach()
+
+  # Bad input, a table per program: each row requires exit status 2 (the programs' usage and
+  # input error) and a message naming the problem. A crash, a bare exception or a silent exit
+  # fails the row. Scenario edits are made here from shallow.json (each edit must still apply).
+  set(_bad ${PROJECT_BINARY_DIR}/examples_out/bad_input)
+  file(MAKE_DIRECTORY ${_bad})
+  file(WRITE ${_bad}/malformed.json "{\n  \"name\": \"malformed\",\n  \"terrain\": {\"x_min\": 4.5,\n")
+  file(READ ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json _shallow)
+  function(excaplan_edited_scenario name from to)
+    string(FIND "${_shallow}" "${from}" _at)
+    if(_at EQUAL -1)
+      message(FATAL_ERROR "examples/CMakeLists.txt: '${from}' is no longer in examples/scenarios/shallow.json")
+    endif()
+    string(REPLACE "${from}" "${to}" _text "${_shallow}")
+    file(WRITE ${_bad}/${name}.json "${_text}")
+  endfunction()
+  excaplan_edited_scenario(horizon "\"horizon\": 50" "\"horizon\": 100000")
+  excaplan_edited_scenario(horizon_text "\"horizon\": 50" "\"horizon\": \"fifty\"")
+  excaplan_edited_scenario(dt_plant "\"dt_plant\": 0.001" "\"dt_plant\": 1e-9")
+  excaplan_edited_scenario(region "\"x_max\": 9.5" "\"x_max\": 4.51")
+  excaplan_edited_scenario(huge_number "\"swing_dig\": 0.0" "\"swing_dig\": 1e308")
+  excaplan_edited_scenario(start "[1.2, -0.760963554, 2.096140432, -0.134390352]" "[1.2, -0.76, 3.0, -0.13]")
+
+  function(excaplan_bad_input program name match)
+    add_test(NAME examples/${program}_bad_${name}
+      COMMAND ${CMAKE_COMMAND} -DEXIT=2 "-DMATCH=${match}" -P ${CMAKE_CURRENT_SOURCE_DIR}/expect_exit.cmake --
+              $<TARGET_FILE:excaplan_${program}> ${ARGN})
+    set_tests_properties(examples/${program}_bad_${name} PROPERTIES LABELS examples)
+  endfunction()
+  set(_q --q-L 0,3.0,3.5,2.2)
+  excaplan_bad_input(inspect nan "^excaplan_inspect: --q-theta: 'nan' is not a finite number.$" --q-theta 0,nan,1,0)
+  excaplan_bad_input(inspect infinite "--q-theta: '1e999' is not a finite number" --q-theta 1e999,0,0,0)
+  excaplan_bad_input(inspect out_of_stroke "--q-L is out_of_stroke" --q-L 0,3.0,5.0,2.2)
+  excaplan_bad_input(inspect out_of_range "--q-theta is out_of_range" --q-theta 1.2,-0.76,3.0,-0.13)
+  excaplan_bad_input(inspect not_a_number "--q-theta: 'x' is not a number" --q-theta 1,2,x,3)
+  excaplan_bad_input(inspect count "--q-theta takes exactly 4 comma-separated numbers" --q-theta 1,2,3)
+  excaplan_bad_input(inspect trailing_comma "--q-theta takes exactly 4 comma-separated numbers" --q-theta 1,2,3,4,)
+  excaplan_bad_input(inspect both "give exactly one of --q-theta and --q-L" --q-theta 1.2,-0.761,2.096,-0.134 ${_q})
+  excaplan_bad_input(inspect neither "give exactly one of --q-theta and --q-L" --qdot-theta 0,0,0,0)
+  excaplan_bad_input(inspect unknown "unknown argument '--frobnicate'" --frobnicate ${_q})
+  excaplan_bad_input(inspect missing_value "--q-L needs a value" --q-L)
+  excaplan_bad_input(inspect missing_file "cannot open '${_bad}/none.json'" --machine ${_bad}/none.json ${_q})
+  excaplan_bad_input(inspect malformed "'${_bad}/malformed.json' is not valid JSON" --machine ${_bad}/malformed.json ${_q})
+  foreach(program plan sim)
+    set(_o --out ${_bad}/${program}_out)
+    excaplan_bad_input(${program} no_scenario "--scenario FILE is required" ${_o})
+    excaplan_bad_input(${program} unknown "unknown argument '--frobnicate'" --frobnicate)
+    excaplan_bad_input(${program} missing_value "--scenario needs a value" ${_o} --scenario)
+    excaplan_bad_input(${program} missing_file "cannot open '${_bad}/none.json'" --scenario ${_bad}/none.json ${_o})
+    excaplan_bad_input(${program} malformed "'${_bad}/malformed.json' is not valid JSON" --scenario ${_bad}/malformed.json ${_o})
+    excaplan_bad_input(${program} key "unknown key 'terrain.x_maxx'" --scenario ${PROJECT_SOURCE_DIR}/tests/data/bad_key_scenario.json ${_o})
+    excaplan_bad_input(${program} backend "unknown NLP back end 'snopt'" --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json --backend snopt ${_o})
+    excaplan_bad_input(${program} horizon "key 'sim.horizon' = 100000 is above its bound 1000" --scenario ${_bad}/horizon.json ${_o})
+    excaplan_bad_input(${program} horizon_text "key 'sim.horizon' must be a number" --scenario ${_bad}/horizon_text.json ${_o})
+    excaplan_bad_input(${program} dt_plant "key 'sim.dt_plant' = 1e-09 s is outside \\[0.0001, 0.01\\] s" --scenario ${_bad}/dt_plant.json ${_o})
+    excaplan_bad_input(${program} region "the dig region \\[4.5, 4.51\\] m is shorter than 0.1 m" --scenario ${_bad}/region.json ${_o})
+    excaplan_bad_input(${program} huge_number "key 'swing_dig' = 1e\\+308 is outside the swing limits" --scenario ${_bad}/huge_number.json ${_o})
+    excaplan_bad_input(${program} out_of_stroke "key 'start_q_theta' is out_of_range" --scenario ${_bad}/start.json ${_o})
+  endforeach()
+  excaplan_bad_input(plan join "--join takes 'zero' or 'continuous'" --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json --join sideways)
+  set(_shallow_args --scenario ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json)
+  excaplan_bad_input(sim no_out "--out DIR is required" ${_shallow_args})
+  excaplan_bad_input(sim log_every "--log-every takes a positive integer" ${_shallow_args} --log-every 0 --out ${_bad}/sim_out)
+  excaplan_bad_input(sim budget_nan "--mpc-budget-ms takes a number >= 0" ${_shallow_args} --mpc-budget-ms nan --out ${_bad}/sim_out)
+  excaplan_bad_input(sim budget_text "--mpc-budget-ms takes a number >= 0" ${_shallow_args} --mpc-budget-ms fast --out ${_bad}/sim_out)
+  excaplan_bad_input(sim budget_negative "--mpc-budget-ms takes a number >= 0" ${_shallow_args} --mpc-budget-ms -1 --out ${_bad}/sim_out)
 endif()
 
 if(EXCAPLAN_BUILD_TESTS)

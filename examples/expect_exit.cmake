@@ -1,7 +1,11 @@
 # ctest helper: runs a program and requires a given exit status and a regular expression in its
-# standard error (ctest's PASS_REGULAR_EXPRESSION alone ignores the exit status).
+# output, standard output and standard error together (ctest's PASS_REGULAR_EXPRESSION alone
+# ignores the exit status; WILL_FAIL accepts any failure, a crash included).
 #
 #   cmake -DEXIT=2 -DMATCH=REGEX -P expect_exit.cmake -- PROGRAM ARGS...
+#
+# A run that is killed by a signal has a non-numeric status ("Segmentation fault"), which never
+# equals EXIT.
 if(NOT DEFINED EXIT OR NOT DEFINED MATCH)
   message(FATAL_ERROR "expect_exit.cmake: EXIT and MATCH are required")
 endif()
@@ -15,10 +19,14 @@ foreach(i RANGE ${_last})
     set(_after_separator TRUE)
   endif()
 endforeach()
-execute_process(COMMAND ${_command} RESULT_VARIABLE _rc ERROR_VARIABLE _err OUTPUT_VARIABLE _out)
-if(NOT _rc EQUAL EXIT)
-  message(FATAL_ERROR "expect_exit.cmake: '${_command}' exited with ${_rc}, expected ${EXIT}; stderr: ${_err}")
+if(NOT _command)
+  message(FATAL_ERROR "expect_exit.cmake: no program after --")
 endif()
-if(NOT _err MATCHES "${MATCH}")
-  message(FATAL_ERROR "expect_exit.cmake: the stderr of '${_command}' does not match '${MATCH}': ${_err}")
+execute_process(COMMAND ${_command} RESULT_VARIABLE _rc ERROR_VARIABLE _err OUTPUT_VARIABLE _out)
+set(_all "${_out}${_err}")
+if(NOT "${_rc}" STREQUAL "${EXIT}")
+  message(FATAL_ERROR "expect_exit.cmake: '${_command}' exited with ${_rc}, expected ${EXIT}; output: ${_all}")
+endif()
+if(NOT _all MATCHES "${MATCH}")
+  message(FATAL_ERROR "expect_exit.cmake: the output of '${_command}' does not match '${MATCH}': ${_all}")
 endif()

@@ -1,9 +1,11 @@
 # ctest helper: runs a program into a fresh output directory, then requires exit status 0, the
 # listed files in that directory, and (optionally) a regular expression in one of them.
 #
-#   cmake -DOUT=DIR -DFILES="summary.json;log.csv" [-DMATCH_FILE=summary.json -DMATCH=REGEX]
-#         -P run_and_check.cmake -- PROGRAM ARGS...
+#   cmake -DOUT=DIR -DFILES="summary.json;log.csv" [-DMATCH_FILE=summary.json -DMATCH="REGEX;REGEX…"]
+#         [-DROWS_FILE=log.csv -DMIN_ROWS=N] -P run_and_check.cmake -- PROGRAM ARGS...
 #
+# MATCH is a list: every regular expression in it must match MATCH_FILE. ROWS_FILE must have at
+# least MIN_ROWS lines after its header line.
 # DIR is removed first, so files left by an earlier run cannot pass the check.
 if(NOT DEFINED OUT OR NOT DEFINED FILES)
   message(FATAL_ERROR "run_and_check.cmake: OUT and FILES are required")
@@ -33,7 +35,17 @@ foreach(f IN LISTS FILES)
 endforeach()
 if(DEFINED MATCH_FILE)
   file(READ "${OUT}/${MATCH_FILE}" _text)
-  if(NOT _text MATCHES "${MATCH}")
-    message(FATAL_ERROR "run_and_check.cmake: ${OUT}/${MATCH_FILE} does not match '${MATCH}'")
+  foreach(_regex IN LISTS MATCH)
+    if(NOT _text MATCHES "${_regex}")
+      message(FATAL_ERROR "run_and_check.cmake: ${OUT}/${MATCH_FILE} does not match '${_regex}'")
+    endif()
+  endforeach()
+endif()
+if(DEFINED ROWS_FILE)
+  file(STRINGS "${OUT}/${ROWS_FILE}" _lines)
+  list(LENGTH _lines _n)
+  math(EXPR _rows "${_n} - 1")
+  if(_rows LESS MIN_ROWS)
+    message(FATAL_ERROR "run_and_check.cmake: ${OUT}/${ROWS_FILE} has ${_rows} rows, fewer than ${MIN_ROWS}")
   endif()
 endif()
