@@ -1,4 +1,6 @@
-// Local planner (SPEC §6): one warm-started MPC solve per benchmark iteration, replaying the
+// Local planner (SPEC §6), two groups of benchmarks.
+//
+// BM_MpcSolve/{shallow,deep}: one warm-started MPC solve per benchmark iteration, replaying the
 // states and disturbance estimates recorded in a closed loop (plant with friction, FEE soil and
 // payload at 1 ms, momentum observer, FL-PID, MPC every 20 ms) against synthetic references
 // shaped like the two scenarios of SPEC §8:
@@ -14,10 +16,52 @@
 //                 (insensitive to other processes sharing the core)
 //   budget_ratio  mean time per solve / 33.3 ms (the paper's slowest rate, 30 Hz)
 //   solved        fraction of solves with status `solved`
+//
+// BM_MpcRecovery/<case>/<variant>: constraint-active recovery (issue 10, item 4). The machine
+// starts off a rest-to-rest reference move, at rest, under a constant estimated load
+// Delta_hat_L, so that force and pump-flow limits bind in many steps. A closed loop of 100 MPC
+// steps at 20 ms, the plan's x_1 becoming the next state (no plant); one benchmark iteration is
+// one solve, a run is the whole loop (cold first solve, then warm starts). Cases (offset =
+// start - reference, [rad, m, m, m]; load in N and N m):
+//   dig8cm       test_recovery's move (boom, arm and bucket extend, 0.3 rad swing, 3 s), offset
+//                (0.1, -0.08, 0.08, 0.05), digging load (0, -2e5, -2.5e5, -1e5)
+//   boom5cm      the same move, offset (-0.05, 0.05, -0.05, 0), heavy boom load (0, -5e5, -1e5, 0)
+//   armbucket10cm  the same move, offset (0, -0.1, -0.1, 0.1), load (0, 0, -3e5, -1.5e5)
+//   dig20cm      the same move, a larger offset (0.2, -0.2, 0.2, 0.1), the digging load
+//   fastswing    a 0.5 rad swing in 1.6 s (2.7x the test's swing rate) with a 0.1 m boom lift,
+//                0.08 rad / 5 cm behind, boom load (0, -2e5, 0, 0): the swing torque binds
+//   digdown      a dig-like move toward the ground over 4.5 s (boom down 0.25 m, arm out 0.5 m,
+//                bucket curls 0.4 m), 8 cm off, soil reaction (0, 1.5e5, 2.9e5, 1.5e5)
+//   flowbound    boom and arm extend together by 0.25 m in 3 s, faster than pump 2 can feed
+//                (1.3x at the peak), 3 cm behind, a light load (0, -5e4, -3e4, 0): the flows
+//                bind, not the forces
+// Variants: `default` is LocalPlannerOptions{} (its wall-clock budgets, 15 warm / 200 cold
+// iterations, tolerance 1e-4); `tol1e-6` the same with solver.constraint_tolerance = 1e-6.
+// The set-up (once per case, not timed) runs the same loop with a converged planner (3000
+// iterations warm and cold, tolerance 1e-7, cost tolerance 1e-12, no time limit). Counters:
+//   median_ms, p90_ms, p99_ms, max_ms               wall time per solve (plan() as a whole)
+//   median_cpu_ms, p90_cpu_ms, p99_cpu_ms, max_cpu_ms   the thread's CPU time per solve
+//   converged     fraction of solves with LocalPlan::converged()
+//   tol1e6        fraction whose own plan (solver_violation, before the feasibility filter)
+//                 keeps every limit to 1e-6 (normalised, exact formulas of eq. (10))
+//   solver_violation  max of that over the loop;  violation  max over the returned plans,
+//                 recomputed here from the raw limit formulas (after the filter)
+//   iterations, max_iterations   mean and max DDP iterations per solve
+//   binding       fraction of steps whose first stage has a force (u_0) or a pump flow (x_1)
+//                 within 1 % of its limit; bind_force, bind_flow the two separately
+//   holds         steps whose first input is the hold (|v_0| < 1e-6) while > 2 cm / rad off
+//   cost_ratio    closed-loop cost (sum of eq. (14)'s stage cost, default MpcWeights, at the
+//                 executed x_k, v_0) / the converged loop's;  ref_converged  fraction of the
+//                 converged loop's solves that are `solved`
 // Run on one core, e.g.
 //   taskset -c 1 ./build-local/benchmarks/bench_mpc --benchmark_repetitions=5
 //       --benchmark_report_aggregates_only=true          (one command line)
+//   taskset -c 1 ./build-local/benchmarks/bench_mpc --benchmark_filter=Recovery
+//       --benchmark_repetitions=3 --benchmark_report_aggregates_only=true
+// The wall-clock budgets make the recovery loops depend on the load of the machine; the CPU
+// counters and the converged planner do not.
 #include "excaplan/control/motion_controller.hpp"
+#include "excaplan/local/constraints.hpp"
 #include "excaplan/local/local_planner.hpp"
 #include "excaplan/local/reference.hpp"
 #include "excaplan/model/model.hpp"
@@ -32,6 +76,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace {
@@ -211,6 +256,267 @@ void BM_MpcSolve(benchmark::State& state, const Scenario* s) {
   state.counters["solved"] = solved / solves;
 }
 
+
+// ---------------------------------------------------------------------------------------------
+// Recovery under binding limits.
+
+using excaplan::local::LocalPlannerOptions;
+using excaplan::local::ReferencePoint;
+using excaplan::local::Vector8d;
+
+/// Minimum-jerk rest-to-rest move of q_L from `from` to `to` over [start, start + duration]:
+/// q = from + s(tau) (to - from), s = 10 tau^3 - 15 tau^4 + 6 tau^5, holding the end points
+/// outside. noexcept and allocation-free, as the planner needs.
+struct MinimumJerkMove {
+  Eigen::Vector4d from, to;
+  double duration;
+  double start;
+
+  ReferencePoint operator()(double t) const noexcept {
+    const double tau = std::min(1.0, std::max(0.0, (t - start) / duration));
+    const double w = 1.0 - tau;
+    const Eigen::Vector4d span = to - from;
+    ReferencePoint r;
+    r.q = from + (tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))) * span;
+    r.qdot = (30.0 * tau * tau * w * w / duration) * span;
+    r.qddot = (60.0 * tau * w * (w - tau) / (duration * duration)) * span;
+    return r;
+  }
+};
+
+struct RecoveryCase {
+  std::string name;
+  MinimumJerkMove move;
+  Eigen::Vector4d offset;  ///< x_0's position minus the reference's at t = 0 (rad, m, m, m)
+  Eigen::Vector4d load;    ///< Delta_hat_L, held over the loop (N m, N, N, N)
+};
+
+constexpr int kRecoverySteps = 100;
+constexpr double kRecoveryDt = 0.02;
+
+/// eq. (14)'s stage cost at (x, v) against r, from the default MpcWeights (acceleration term
+/// centred on the reference's, as LocalPlannerOptions::use_reference_acceleration).
+double tracking_cost(const Vector8d& x, const Eigen::Vector4d& v, const ReferencePoint& r) {
+  const excaplan::local::MpcWeights w;
+  const Eigen::Vector4d eq = (x.head<4>() - r.q).cwiseQuotient(w.position_scale);
+  const Eigen::Vector4d ev = (x.tail<4>() - r.qdot).cwiseQuotient(w.velocity_scale);
+  const Eigen::Vector4d ea = (v - r.qddot).cwiseQuotient(w.acceleration_scale);
+  return 0.5 * w.cost_scale * (eq.squaredNorm() + ev.squaredNorm() + ea.squaredNorm());
+}
+
+/// Normalised violation of eq. (10) of a returned plan, from the limits alone (not
+/// PhysicalConstraints): forces and power at the inputs, strokes and exact pump flows at x_1..x_N.
+double limit_violation(const excaplan::Limits& lim, const LocalPlan& p) {
+  double worst = 0.0;
+  for (std::size_t k = 0; k < p.u.size(); ++k) {
+    const Eigen::Vector4d& u = p.u[k];
+    const Eigen::Vector4d over = (u - lim.force_max).cwiseQuotient(lim.force_max.cwiseAbs());
+    const Eigen::Vector4d under = (lim.force_min - u).cwiseQuotient(lim.force_min.cwiseAbs());
+    worst = std::max({worst, over.maxCoeff(), under.maxCoeff(),
+                      (u.dot(p.states[k].tail<4>()) - lim.power_max) / lim.power_max});
+  }
+  const Eigen::Vector3d range = lim.cylinder_length_max - lim.cylinder_length_min;
+  for (std::size_t k = 1; k < p.states.size(); ++k) {
+    const Eigen::Vector3d L = p.states[k].segment<3>(1);
+    const Eigen::Vector4d qd = p.states[k].tail<4>();
+    worst = std::max({worst, (L - lim.cylinder_length_max).cwiseQuotient(range).maxCoeff(),
+                      (lim.cylinder_length_min - L).cwiseQuotient(range).maxCoeff()});
+    const Eigen::Vector2d flow =
+        lim.pump_area_extend * qd.cwiseMax(0.0) - lim.pump_area_retract * qd.cwiseMin(0.0);
+    worst = std::max(worst, ((flow - lim.pump_flow_max).cwiseQuotient(lim.pump_flow_max)).maxCoeff());
+  }
+  return worst;
+}
+
+/// Everything one closed-loop step contributes to the recovery counters.
+struct StepRecord {
+  double wall = 0.0, cpu = 0.0;
+  int iterations = 0;
+  bool converged = false;
+  double solver_violation = 0.0;  ///< the solver's own plan, before the filter
+  double violation = 0.0;         ///< the returned plan, recomputed
+  bool force_binds = false, flow_binds = false, hold = false;
+  double cost = 0.0;
+};
+
+/// The closed loop of one case: plan at x_i, step to the plan's x_1.
+class RecoveryLoop {
+ public:
+  RecoveryLoop(const RecoveryCase& c, const LocalPlannerOptions& o)
+      : case_(c),
+        reference_(excaplan::local::make_function_reference(c.move)),
+        planner_(model(), reference_, o),
+        constraints_(model().limits()) {
+    restart();
+  }
+  void restart() {
+    i_ = 0;
+    x_ = Vector8d::Zero();
+    x_.head<4>() = case_.move(0.0).q + case_.offset;
+  }
+  bool done() const { return i_ == kRecoverySteps; }
+  double position_error() const { return (x_.head<4>() - case_.move(kRecoveryDt * i_).q).cwiseAbs().maxCoeff(); }
+
+  StepRecord step() {
+    const excaplan::Limits& lim = model().limits();
+    const double t = kRecoveryDt * i_;
+    StepRecord s;
+    const double c0 = thread_seconds();
+    const LocalPlan& p = planner_.plan(t, x_, case_.load);
+    s.cpu = thread_seconds() - c0;
+    s.wall = p.solve_time;
+    if (!p.usable() || p.states.size() < 2) throw std::runtime_error("bench_mpc: unusable recovery plan");
+    s.iterations = p.iterations;
+    s.converged = p.converged();
+    s.solver_violation = p.solver_violation.max();
+    s.violation = limit_violation(lim, p);
+    const Eigen::Vector4d& u0 = p.u[0];
+    const double force = std::max(u0.cwiseQuotient(lim.force_max).maxCoeff(), u0.cwiseQuotient(lim.force_min).maxCoeff());
+    const double flow = constraints_.flows(p.states[1].tail<4>()).cwiseQuotient(lim.pump_flow_max).maxCoeff();
+    s.force_binds = force >= 0.99;
+    s.flow_binds = flow >= 0.99;
+    const ReferencePoint r = case_.move(t);
+    s.hold = (x_.head<4>() - r.q).cwiseAbs().maxCoeff() > 0.02 && p.v[0].cwiseAbs().maxCoeff() < 1e-6;
+    s.cost = tracking_cost(x_, p.v[0], r);
+    x_ = p.states[1];
+    ++i_;
+    return s;
+  }
+
+ private:
+  const RecoveryCase& case_;
+  excaplan::local::FunctionReference<MinimumJerkMove> reference_;
+  LocalPlanner planner_;
+  excaplan::local::PhysicalConstraints constraints_;
+  Vector8d x_;
+  int i_ = 0;
+};
+
+struct RecoveryScenario {
+  RecoveryCase c;
+  // The converged loop (set-up).
+  double converged_cost = 0.0;
+  double converged_solved = 0.0;
+  double converged_binding = 0.0;
+  double converged_final_error = 0.0;
+  int converged_holds = 0;
+  double converged_max_iterations = 0.0;
+  bool ready = false;
+};
+
+LocalPlannerOptions converged_options() {
+  LocalPlannerOptions o;
+  o.max_time = 0.0;
+  o.cold_start_max_time = 0.0;
+  o.max_iterations = 3000;
+  o.cold_start_max_iterations = 3000;
+  o.solver.constraint_tolerance = 1e-7;
+  o.solver.cost_tolerance = 1e-12;
+  return o;
+}
+
+void run_converged(RecoveryScenario& s) {
+  RecoveryLoop loop(s.c, converged_options());
+  int solved = 0, binding = 0, iterations = 0;
+  while (!loop.done()) {
+    const StepRecord r = loop.step();
+    s.converged_cost += r.cost;
+    solved += r.converged ? 1 : 0;
+    binding += (r.force_binds || r.flow_binds) ? 1 : 0;
+    s.converged_holds += r.hold ? 1 : 0;
+    iterations = std::max(iterations, r.iterations);
+  }
+  s.converged_solved = solved / static_cast<double>(kRecoverySteps);
+  s.converged_binding = binding / static_cast<double>(kRecoverySteps);
+  s.converged_final_error = loop.position_error();
+  s.converged_max_iterations = iterations;
+  s.ready = true;
+  std::fprintf(stderr,
+               "bench_mpc: recovery %s: converged loop cost %.6g, %.0f%% solved, binding %.0f%%, %d holds, "
+               "max %g iterations, final error %.1f mm\n",
+               s.c.name.c_str(), s.converged_cost, 100.0 * s.converged_solved, 100.0 * s.converged_binding,
+               s.converged_holds, s.converged_max_iterations, 1e3 * s.converged_final_error);
+}
+
+void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, double constraint_tolerance) {
+  if (!s->ready) run_converged(*s);  // set-up, once per case (not timed)
+  LocalPlannerOptions o;  // the defaults, with their wall-clock budgets
+  o.solver.constraint_tolerance = constraint_tolerance;
+  RecoveryLoop loop(s->c, o);
+  std::vector<StepRecord> steps;
+  steps.reserve(kRecoverySteps);
+  std::vector<double> pass_costs{0.0};
+  for (auto _ : state) {
+    if (loop.done()) {  // another pass: t goes back, the planner starts cold
+      loop.restart();
+      pass_costs.push_back(0.0);
+    }
+    steps.push_back(loop.step());
+    pass_costs.back() += steps.back().cost;
+  }
+  std::vector<double> wall, cpu;
+  double iterations = 0.0, max_iterations = 0.0, converged = 0.0, tol = 0.0, sv = 0.0, viol = 0.0;
+  double force = 0.0, flow = 0.0, binding = 0.0, holds = 0.0;
+  for (const StepRecord& r : steps) {
+    wall.push_back(r.wall);
+    cpu.push_back(r.cpu);
+    iterations += r.iterations;
+    max_iterations = std::max(max_iterations, static_cast<double>(r.iterations));
+    converged += r.converged ? 1.0 : 0.0;
+    tol += r.solver_violation <= 1e-6 ? 1.0 : 0.0;
+    sv = std::max(sv, r.solver_violation);
+    viol = std::max(viol, r.violation);
+    force += r.force_binds ? 1.0 : 0.0;
+    flow += r.flow_binds ? 1.0 : 0.0;
+    binding += (r.force_binds || r.flow_binds) ? 1.0 : 0.0;
+    holds += r.hold ? 1.0 : 0.0;
+  }
+  const double n = static_cast<double>(steps.size());
+  // Only complete passes count toward the cost.
+  if (!loop.done()) pass_costs.pop_back();
+  double cost = 0.0;
+  for (double c : pass_costs) cost += c;
+  cost /= std::max<double>(1.0, static_cast<double>(pass_costs.size()));
+  state.counters["median_ms"] = 1e3 * percentile(wall, 0.5);
+  state.counters["p90_ms"] = 1e3 * percentile(wall, 0.9);
+  state.counters["p99_ms"] = 1e3 * percentile(wall, 0.99);
+  state.counters["max_ms"] = 1e3 * percentile(wall, 1.0);
+  state.counters["median_cpu_ms"] = 1e3 * percentile(cpu, 0.5);
+  state.counters["p90_cpu_ms"] = 1e3 * percentile(cpu, 0.9);
+  state.counters["p99_cpu_ms"] = 1e3 * percentile(cpu, 0.99);
+  state.counters["max_cpu_ms"] = 1e3 * percentile(cpu, 1.0);
+  state.counters["converged"] = converged / n;
+  state.counters["tol1e6"] = tol / n;
+  state.counters["solver_violation"] = sv;
+  state.counters["violation"] = viol;
+  state.counters["iterations"] = iterations / n;
+  state.counters["max_iterations"] = max_iterations;
+  state.counters["binding"] = binding / n;
+  state.counters["bind_force"] = force / n;
+  state.counters["bind_flow"] = flow / n;
+  state.counters["holds"] = holds;
+  state.counters["cost_ratio"] = pass_costs.empty() ? 0.0 : cost / s->converged_cost;
+  state.counters["ref_converged"] = s->converged_solved;
+}
+
+std::vector<RecoveryCase> recovery_cases() {
+  using V = Eigen::Vector4d;
+  // test_recovery's move: boom, arm and bucket extend with a 0.3 rad swing over 3 s.
+  const MinimumJerkMove lift{V(0.0, 2.8, 3.0, 2.2), V(0.3, 3.1, 3.5, 2.4), 3.0, 0.2};
+  const MinimumJerkMove swing{V(0.0, 2.7, 3.2, 2.3), V(0.5, 2.8, 3.2, 2.3), 1.6, 0.1};
+  const MinimumJerkMove dig{V(0.0, 3.1, 3.0, 2.0), V(0.0, 2.85, 3.5, 2.4), 4.5, 0.0};
+  const MinimumJerkMove feed{V(0.0, 2.7, 3.0, 2.1), V(0.0, 2.95, 3.25, 2.1), 3.0, 0.0};
+  return {
+      {"dig8cm", lift, V(0.1, -0.08, 0.08, 0.05), V(0.0, -2e5, -2.5e5, -1e5)},
+      {"boom5cm", lift, V(-0.05, 0.05, -0.05, 0.0), V(0.0, -5e5, -1e5, 0.0)},
+      {"armbucket10cm", lift, V(0.0, -0.1, -0.1, 0.1), V(0.0, 0.0, -3e5, -1.5e5)},
+      {"dig20cm", lift, V(0.2, -0.2, 0.2, 0.1), V(0.0, -2e5, -2.5e5, -1e5)},
+      {"fastswing", swing, V(-0.08, -0.05, 0.0, 0.0), V(0.0, -2e5, 0.0, 0.0)},
+      {"digdown", dig, V(0.0, 0.08, -0.08, -0.05), V(0.0, 1.5e5, 2.9e5, 1.5e5)},
+      {"flowbound", feed, V(0.0, -0.03, -0.03, 0.0), V(0.0, -5e4, -3e4, 0.0)},
+  };
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -228,6 +534,16 @@ int main(int argc, char** argv) {
     benchmark::RegisterBenchmark(("BM_MpcSolve/" + s.name).c_str(), BM_MpcSolve, &s)
         ->Iterations(static_cast<benchmark::IterationCount>(s.samples.size()))
         ->Unit(benchmark::kMicrosecond);
+  }
+  static std::vector<RecoveryScenario> recovery;
+  for (RecoveryCase& c : recovery_cases()) recovery.push_back({std::move(c)});
+  for (RecoveryScenario& s : recovery) {
+    for (const auto& [variant, tolerance] : {std::pair<const char*, double>{"default", LocalPlannerOptions{}.solver.constraint_tolerance},
+                                             std::pair<const char*, double>{"tol1e-6", 1e-6}}) {
+      benchmark::RegisterBenchmark(("BM_MpcRecovery/" + s.c.name + "/" + variant).c_str(), BM_MpcRecovery, &s, tolerance)
+          ->Iterations(kRecoverySteps)
+          ->Unit(benchmark::kMicrosecond);
+    }
   }
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();
