@@ -81,8 +81,11 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_G
     -Wno-array-bounds -Wno-stringop-overflow -Wno-maybe-uninitialized)
 endif()
 if(EXCAPLAN_SANITIZE)
+  # UBSan without its alignment and null checks: under GCC those two instrument every memory
+  # access of the Eigen code and double the compile time (docs/build-time.md), and ASan already
+  # reports a null dereference, and Eigen's aligned loads fault on a misaligned address.
   target_compile_options(excaplan_project_flags INTERFACE
-    -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+    -fsanitize=address,undefined -fno-sanitize=alignment,null -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(excaplan_project_flags INTERFACE
     -fsanitize=address,undefined -fno-sanitize-recover=all)
 endif()
