@@ -47,7 +47,10 @@ if(EXCAPLAN_INSTALL)
     COMMAND ${CMAKE_COMMAND} --install ${PROJECT_BINARY_DIR} --prefix ${_stage})
   add_test(NAME package/configure
     COMMAND ${CMAKE_COMMAND} -S ${CMAKE_CURRENT_SOURCE_DIR}/package_test -B ${_consumer}
-            -G ${CMAKE_GENERATOR} -DCMAKE_PREFIX_PATH=${_stage} -DCMAKE_BUILD_TYPE=Release)
+            -G ${CMAKE_GENERATOR} -DCMAKE_PREFIX_PATH=${_stage} -DCMAKE_BUILD_TYPE=Release
+            # -O1: the header-only consumer is the suite's longest compile, and the test asks that
+            # the installed package builds, links and runs, not how fast the result is.
+            "-DCMAKE_CXX_FLAGS_RELEASE=-O1 -DNDEBUG")
   add_test(NAME package/build COMMAND ${CMAKE_COMMAND} --build ${_consumer})
   add_test(NAME package/run COMMAND ${_consumer}/package_consumer ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json)
   if(TARGET excaplan_compiled)
