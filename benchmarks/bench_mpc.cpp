@@ -203,7 +203,7 @@ void record(Scenario& s) {
     }
     const excaplan::PlantStepResult r = plant.step(out.u);
     if (!r.ok()) throw std::runtime_error("bench_mpc: the recorded closed loop failed");
-    in.u_applied = r.u_applied;
+    in.u_applied = r.actuator_force();  // measured, as ClosedLoop feeds the observer
   }
 }
 

@@ -49,7 +49,7 @@ int main(int argc, char** argv) {
     in.q_theta = plant.measured_state().head<4>();
     in.qdot_theta = plant.measured_state().tail<4>();
     controller.update(in, out);
-    in.u_applied = plant.step(out.u).u_applied;
+    in.u_applied = plant.step(out.u).actuator_force();  // as the cylinder pressures measure it
     const Eigen::Vector4d q_goal = model.joint_angles(reference.evaluate(plant.time()).q);
     const Eigen::Vector3d tip = tip_position_base(model.geometry(), plant.q_theta());
     const Eigen::Vector3d goal = tip_position_base(model.geometry(), q_goal);

@@ -4,6 +4,7 @@
 //
 //   excaplan_sim --scenario FILE --out DIR [--passes N|auto] [--backend ipopt|nlopt] [--log-every K]
 //                [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region] [--deterministic]
+//                [--flow-infeasible-reference]
 //
 // --mpc-budget-ms sets the local planner's wall-clock budget per solve (0: iterations only; the
 // default is LocalPlannerOptions::max_time);
@@ -12,7 +13,10 @@
 // --deterministic drops every wall-clock limit (the MPC runs on its iteration budgets, the
 // global planner's NLPs without a time limit), so that a run is the same on a loaded machine;
 // --whole-region plans every pass over the whole dig region down to the target, as the paper's
-// single dig does, instead of a window and layer of the material left.
+// single dig does, instead of a window and layer of the material left;
+// --flow-infeasible-reference plans the transfers without their pump-flow rows, as the paper's
+// global planner does (section V): the reference then asks for up to twice the pump flows, and
+// the local plans must keep the limits while the machine lags behind it.
 // Each pass digs a window and layer of the soil left above the achievable goal (the target
 // clipped to the reach and to the steepest wall), is planned on the ground as the plant has cut
 // it, and dumps outside the dig region. --passes auto runs until target_reached or stalled.
@@ -27,6 +31,7 @@
 #include "excaplan/io/scenario_json.hpp"
 #include "excaplan/sim/excavation.hpp"
 
+#include <algorithm>
 #include <limits>
 #include <memory>
 #include <string>
@@ -57,7 +62,7 @@ int main(int argc, char** argv) {
   cli::program_name() = "excaplan_sim";
   std::string scenario_path, out_dir, backend_name = "ipopt";
   int passes = -1, log_every = 1;
-  bool ideal_plant = false, observer = true, whole_region = false, deterministic = false;
+  bool ideal_plant = false, observer = true, whole_region = false, deterministic = false, flow_infeasible = false;
   double budget_ms = -1.0;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -98,11 +103,14 @@ int main(int argc, char** argv) {
       whole_region = true;
     } else if (arg == "--deterministic") {
       deterministic = true;
+    } else if (arg == "--flow-infeasible-reference") {
+      flow_infeasible = true;
     } else if (arg == "--log-every") {
       log_every = integer(value());
     } else if (arg == "--help" || arg == "-h") {
       std::cout << "usage: excaplan_sim --scenario FILE --out DIR [--passes N|auto] [--backend ipopt|nlopt] "
-                   "[--log-every K] [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region] [--deterministic]\n";
+                   "[--log-every K] [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region] [--deterministic] "
+                   "[--flow-infeasible-reference]\n";
       return 0;
     } else {
       cli::fail("unknown argument '" + arg + "'");
@@ -149,6 +157,7 @@ int main(int argc, char** argv) {
     options.planner.carry.solver.max_time = no_limit;
   }
   if (budget_ms >= 0.0) options.loop.local.max_time = 1e-3 * budget_ms;
+  if (flow_infeasible) options.planner.approach.flow_limits = options.planner.carry.flow_limits = false;
 
   ExcavationResult run;
   try {
@@ -188,6 +197,7 @@ int main(int argc, char** argv) {
   summary["status"] = to_string(run.status);
   summary["message"] = run.message;
   summary["backend"] = nlp::to_string(backend);
+  summary["flow_infeasible_reference"] = flow_infeasible;
   summary["passes"] = int(run.passes.size());
   summary["volume_m3"] = run.total_volume();
   summary["volume_balance_m3"] = run.volume_balance;
@@ -246,6 +256,7 @@ int main(int argc, char** argv) {
                         {"grading", p.window.grading},
                         {"replans", p.replans},
                         {"plan_time_s", p.plan_time},
+                        {"reference_max_flow_ratio", std::max(p.plan.approach.max_flow_ratio, p.plan.carry.max_flow_ratio)},
                         {"plan_status", nlp::to_string(p.plan.status)},
                         {"gap_m", {{"mean_abs", p.gap.mean_abs}, {"max_abs", p.gap.max_abs},
                                    {"max_above", p.gap.max_above}, {"max_below", p.gap.max_below}}},

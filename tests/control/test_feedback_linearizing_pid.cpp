@@ -43,6 +43,14 @@ PlantOptions soil_like_load(const Model& m) {
   return o;
 }
 
+/// The controller of a plant without pump limits (the plants here have none): it must not cut
+/// its commands at pump flows that the plant does not have.
+FeedbackLinearizingPidOptions without_pumps() {
+  FeedbackLinearizingPidOptions o;
+  o.limit_flow = false;
+  return o;
+}
+
 /// A reference standing still at q.
 JointReference at_rest(const Eigen::Vector4d& q) {
   JointReference r;
@@ -59,12 +67,12 @@ TEST_CASE("FL-PID with the observer tracks through friction and a soil-like load
 
   Plant with_plant(m, o, ref.poses.front());
   MomentumObserver observer(m);
-  FeedbackLinearizingPid pid(m);
+  FeedbackLinearizingPid pid(m, without_pumps());
   const test::LoopResult with = test::run_closed_loop(with_plant, observer, pid, ref, ref.duration() + 0.5, true);
 
   Plant without_plant(m, o, ref.poses.front());
   MomentumObserver unused(m);
-  FeedbackLinearizingPid pid2(m);
+  FeedbackLinearizingPid pid2(m, without_pumps());
   const test::LoopResult without = test::run_closed_loop(without_plant, unused, pid2, ref, ref.duration() + 0.5, false);
 
   REQUIRE(with.failed_steps == 0);
@@ -82,7 +90,7 @@ TEST_CASE("with an exact model and no disturbance the linearized loop stays on t
   o.end_stop.damping_ratio = 0.7;
   Plant plant(m, o, ref.poses.front());
   MomentumObserver observer(m);
-  FeedbackLinearizingPid pid(m);
+  FeedbackLinearizingPid pid(m, without_pumps());
   const test::LoopResult r = test::run_closed_loop(plant, observer, pid, ref, ref.duration(), true);
   REQUIRE(r.failed_steps == 0);
   CHECK(r.joint_max < 1e-4);  // only the zero-order hold of u over 1 ms remains (measured ≈ 1e-5 rad)
@@ -94,6 +102,7 @@ TEST_CASE("the control law is u = J^-T (h - Delta_hat + M u_PID)", "[controller]
   FeedbackLinearizingPid::Options o;
   o.ki.setZero();
   o.saturate = false;
+  o.limit_flow = false;  // the law itself (random speeds over-demand the pumps; see the pump test)
   o.kp = Eigen::Vector4d(100, 200, 300, 400);
   o.kd = Eigen::Vector4d(10, 20, 30, 40);
   FeedbackLinearizingPid pid(m, o);
@@ -149,6 +158,62 @@ TEST_CASE("anti-windup: clamped integral, frozen while the command saturates", "
   CHECK(test::max_relative_error(hold.u, G) < 1e-9);
 }
 
+TEST_CASE("pump flows: a command that would over-demand a pump gets the pump's share", "[controller]") {
+  const Model& m = default_model();
+  const Limits& lim = m.limits();
+  const Eigen::Vector4d q = test::pose_at(m, 7.0, 1.0, 1.8, 0.0);
+  const Eigen::Vector4d J = m.linkage().evaluate_angles(q).dL_dtheta;
+  // Pump flows written out here: f_i = sum_j A+_ij max(v_j, 0) + A-_ij max(-v_j, 0), v = J qdot.
+  auto flows = [&](const Eigen::Vector4d& qdot_theta) {
+    Eigen::Vector2d f = Eigen::Vector2d::Zero();
+    for (int i = 0; i < 2; ++i)
+      for (int j = 0; j < 4; ++j) {
+        const double v = J(j) * qdot_theta(j);
+        f(i) += v > 0.0 ? lim.pump_area_extend(i, j) * v : -lim.pump_area_retract(i, j) * v;
+      }
+    return f;
+  };
+  // Swing, arm and bucket moving; pump 2 (swing, boom, arm) at 99 % of its flow, pump 1 (boom,
+  // bucket) well below. The reference asks all of them to speed up by half.
+  Eigen::Vector4d qd(0.3, 0.0, 0.2, 0.1);
+  qd *= 0.99 * lim.pump_flow_max(1) / flows(qd)(1);
+  REQUIRE(flows(qd)(0) < 0.5 * lim.pump_flow_max(0));
+  JointReference ref;
+  ref.q = q + Eigen::Vector4d::Constant(1e-3);
+  ref.qdot = 1.5 * qd;
+  ref.qddot = Eigen::Vector4d(2.0, 0.0, 2.0, 2.0).cwiseProduct(qd.cwiseSign());
+  const double dt = 1e-3;
+
+  FeedbackLinearizingPid::Options on, off;
+  on.saturate = off.saturate = false;  // the swing's torque would clip; the law is what is checked
+  off.limit_flow = false;
+  FeedbackLinearizingPid unlimited(m, off);
+  const ControlOutput a = unlimited.compute(q, qd, ref, Eigen::Vector4d::Zero(), dt);
+  REQUIRE(flows(qd + dt * a.u_pid)(1) > 1.001 * lim.pump_flow_max(1));  // the case is real
+  CHECK_FALSE(a.flow_limited);
+
+  FeedbackLinearizingPid limited(m, on);
+  const ControlOutput b = limited.compute(q, qd, ref, Eigen::Vector4d::Zero(), dt);
+  CHECK(b.flow_limited);
+  const Eigen::Vector2d f = flows(qd + dt * b.u_pid);
+  CHECK(f(1) == Approx(lim.pump_flow_max(1)).epsilon(1e-9));  // pump 2 runs exactly at its limit
+  CHECK(f(0) <= lim.pump_flow_max(0));
+  // Pump 2's cylinders share its flow: one common fraction of their demanded speeds.
+  const Eigen::Vector4d demanded = qd + dt * a.u_pid, realised = qd + dt * b.u_pid;
+  const double share = lim.pump_flow_max(1) / flows(demanded)(1);
+  CHECK(realised(0) == Approx(share * demanded(0)).epsilon(1e-9));
+  CHECK(realised(2) == Approx(share * demanded(2)).epsilon(1e-9));
+  // The bucket is on pump 1 only: its command is untouched, its integral runs on.
+  CHECK(b.u_pid(3) == Approx(a.u_pid(3)).epsilon(1e-12));
+  CHECK(limited.integral()(3) == Approx(dt * 1e-3));
+  CHECK(limited.integral()(0) == 0.0);  // frozen on the cut axes
+  CHECK(limited.integral()(2) == 0.0);
+  // The force is still the feedback-linearizing law, now of the cut acceleration.
+  const auto t = m.joint_dynamics().terms(q, qd, 0.0);
+  const Eigen::Vector4d expected = (t.nonlinear_effects(qd) + t.M * b.u_pid).cwiseQuotient(J);
+  CHECK(test::max_relative_error(b.u, expected) < 1e-9);
+}
+
 TEST_CASE("the controller holds its command on bad input", "[controller]") {
   const Model& m = default_model();
   FeedbackLinearizingPid pid(m);
@@ -202,7 +267,7 @@ TEST_CASE("a cylinder-space plan at 20 ms knots is tracked through the interpola
   o.pump_limits = false;  // the plan's 20 ms knots ask for more than the pumps deliver
   Plant plant(m, o, m.joint_angles(L0));
   MomentumObserver observer(m);
-  FeedbackLinearizingPid pid(m);
+  FeedbackLinearizingPid pid(m, without_pumps());
   const test::LoopResult r = test::run_closed_loop(plant, observer, pid, ref, T + 0.3, true);
   REQUIRE(r.failed_steps == 0);
   CHECK(r.tip_rms < 0.01);

@@ -128,7 +128,7 @@ DriveResult drive(const Model& m, const local::Reference& ref, const Eigen::Vect
     if (out.replanned) ++r.mpc_calls;
     const Vector8d x_true = plant.state();
     const PlantStepResult step = plant.step(out.u, dt);
-    u_applied = step.u_applied;
+    u_applied = step.actuator_force();  // as ClosedLoop feeds the observer
     const DisturbanceLog& truth = plant.true_disturbance();
     r.payload_free = r.payload_free && truth.payload_mass <= 0.0;
     const Eigen::Vector3d tip_global = tip_position_base(m.geometry(), m.joint_angles(ref.evaluate(t).q));
@@ -255,7 +255,7 @@ TEST_CASE("MotionController::update does not allocate", "[motion_controller][mal
     if (k % 500 == 250) in.qdot_theta(2) = nan;                                    // a bad sample
     if (k % 500 == 251) in.u_applied(0) = std::numeric_limits<double>::infinity();  // a bad input
     counted(in);
-    u_applied = plant.step(out.u, dt).u_applied;
+    u_applied = plant.step(out.u, dt).actuator_force();
     t += dt;
   }
   INFO("replans " << replans << ", invalid " << invalid << ", holding " << holding);
@@ -305,7 +305,7 @@ TEST_CASE("MotionController: non-finite input holds and reports, never throws", 
   for (int k = 0; k < 300; ++k) {
     s = mc.update(input(t, plant.measured_state(), u_applied), out);
     REQUIRE(s == ControllerStatus::ok);
-    u_applied = plant.step(out.u).u_applied;
+    u_applied = plant.step(out.u).actuator_force();
     t += o.dt;
   }
   const Eigen::Vector4d dh = mc.observer().estimate();

@@ -16,6 +16,15 @@
 /// increment would push that command further into saturation (conditional integration; the
 /// sign of du_j / d(∫e_j) is that of M_jj K_I / (dL_j/dtheta_j), i.e. of dL_j/dtheta_j).
 ///
+/// Pump flows (`limit_flow`): a command whose velocity one control period ahead,
+/// qdot + dt u_PID, would ask a pump for more than f_max is cut back to the speeds the pump can
+/// deliver, shared as a load-sensing pump shares its flow (every cylinder it feeds gets the
+/// same fraction of its speed; docs/design.md, FL-PID). Without it, the tracking feedback on
+/// top of a plan that runs a pump at its limit demands more oil than there is: the machine's
+/// pumps then stop the cylinders with the full force of the actuators, the observer reads that
+/// as a load larger than the actuators can hold, and the MPC stops moving the joint. The
+/// integral is frozen on a cut axis.
+///
 /// compute() is noexcept and allocation-free. A non-finite input holds the previous command
 /// and reports `not_finite` (the integral is left untouched).
 
@@ -38,6 +47,8 @@ struct FeedbackLinearizingPidOptions {
   Eigen::Vector4d integral_limit = Eigen::Vector4d::Constant(5.0);
   /// Clamp the command to limits.force_min/max (else only report saturation).
   bool saturate = true;
+  /// Keep the commanded speeds within the pump flows (file comment).
+  bool limit_flow = true;
 };
 
 /// @brief Outcome of FeedbackLinearizingPid::compute().
@@ -60,6 +71,7 @@ struct ControlOutput {
   Eigen::Vector4d error = Eigen::Vector4d::Zero();  ///< e = q_d − q, rad
   std::array<bool, 4> saturated_axes{{false, false, false, false}};
   bool saturated = false;
+  bool flow_limited = false;  ///< `limit_flow` cut the command (some pump was over-demanded)
   bool ok() const noexcept { return status == ControlStatus::ok; }
 };
 
@@ -96,6 +108,10 @@ class FeedbackLinearizingPid {
                                  const Eigen::Vector4d& delta_hat, const Eigen::Vector4d& u_pid) noexcept;
 
   void clamp_integral(Eigen::Vector4d& integral) const noexcept;
+
+  // Per-joint fraction of the speeds qdot_next (joint space) that the pumps can deliver; all ones
+  // when no pump is over-demanded.
+  Eigen::Vector4d pump_share(const Eigen::Vector4d& J, const Eigen::Vector4d& qdot_next) const noexcept;
 
   const Model* model_;
   Options options_;

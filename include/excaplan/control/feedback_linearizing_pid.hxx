@@ -3,6 +3,7 @@
 /// @brief Definitions of feedback_linearizing_pid.hpp (included by it in header-only mode; compiled by
 ///        src/control/feedback_linearizing_pid.cpp into excaplan::compiled otherwise).
 #include "excaplan/control/feedback_linearizing_pid.hpp"
+#include "excaplan/model/pump_flow.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -51,9 +52,21 @@ EXCAPLAN_INLINE ControlOutput FeedbackLinearizingPid::compute(const Eigen::Vecto
       frozen = true;
     }
   }
-  if (frozen) u = command(d.M, h, J, disturbance_estimate, base + o.ki.cwiseProduct(integral));
+  Eigen::Vector4d acceleration = base + o.ki.cwiseProduct(integral);
+  if (o.limit_flow && dt > 0.0) {
+    const Eigen::Vector4d qdot_next = qdot + dt * acceleration;
+    const Eigen::Vector4d share = pump_share(J, qdot_next);
+    for (int j = 0; j < 4; ++j) {
+      if (share(j) < 1.0) {
+        acceleration(j) = (share(j) * qdot_next(j) - qdot(j)) / dt;
+        integral(j) = integral_(j);
+        out.flow_limited = frozen = true;
+      }
+    }
+  }
+  if (frozen) u = command(d.M, h, J, disturbance_estimate, acceleration);
   integral_ = integral;
-  out.u_pid = base + o.ki.cwiseProduct(integral);
+  out.u_pid = acceleration;
   for (int j = 0; j < 4; ++j) {
     out.saturated_axes[size_t(j)] = u(j) > lim.force_max(j) || u(j) < lim.force_min(j);
     out.saturated = out.saturated || out.saturated_axes[size_t(j)];
@@ -69,6 +82,23 @@ EXCAPLAN_INLINE Eigen::Vector4d FeedbackLinearizingPid::command(const Eigen::Mat
   Eigen::Vector4d tau = h - delta_hat;
   tau.noalias() += M * u_pid;
   return tau.cwiseQuotient(J);
+}
+
+EXCAPLAN_INLINE Eigen::Vector4d FeedbackLinearizingPid::pump_share(const Eigen::Vector4d& J,
+                                                                   const Eigen::Vector4d& qdot_next) const noexcept {
+  const Limits& lim = model_->limits();
+  const Eigen::Vector4d qdot_L = J.cwiseProduct(qdot_next);
+  const Eigen::Vector2d demand = pump_flows(lim, qdot_L);
+  Eigen::Vector4d share = Eigen::Vector4d::Ones();
+  for (int i = 0; i < 2; ++i) {
+    if (!(demand(i) > lim.pump_flow_max(i))) continue;
+    const double fraction = lim.pump_flow_max(i) / demand(i);
+    for (int j = 0; j < 4; ++j) {
+      const double area = qdot_L(j) >= 0.0 ? lim.pump_area_extend(i, j) : lim.pump_area_retract(i, j);
+      if (area > 0.0 && qdot_L(j) != 0.0) share(j) = std::min(share(j), fraction);
+    }
+  }
+  return share;
 }
 
 EXCAPLAN_INLINE void FeedbackLinearizingPid::clamp_integral(Eigen::Vector4d& integral) const noexcept {

@@ -13,14 +13,14 @@
 ///   for (;;) {                                        // every dt, in the real-time thread
 ///     const excaplan::ControllerInput in{t, q_measured, qdot_measured, u_applied_last};
 ///     mc.update(in, out);                             // noexcept, allocation-free
-///     u_applied_last = machine.apply(out.u);          // what the actuators really applied
+///     u_applied_last = machine.apply(out.u);          // what the actuators really exerted
 ///     t += dt;
 ///   }
 /// @endcode
 ///
 /// One update() does, in this order:
 ///  1. the observer step to the new sample: MomentumObserver::update(q, qdot, u_applied, dt)
-///     with in.u_applied the command applied over the period that just ended (skipped by the
+///     with in.u_applied the actuator force over the period that just ended (skipped by the
 ///     first call after construction or reset(): the observer starts at that sample);
 ///  2. Delta_hat = observer estimate (zero without `use_observer`);
 ///  3. every dt_mpc / dt calls (the first call after reset() included): the local plan from
@@ -83,8 +83,10 @@ struct ControllerInput {
   double t = 0.0;  ///< time on the reference's clock, s
   Eigen::Vector4d q_theta = Eigen::Vector4d::Zero();     ///< measured joint angles
   Eigen::Vector4d qdot_theta = Eigen::Vector4d::Zero();  ///< measured joint rates
-  /// The (saturated) command actually applied over the period that just ended, [T_U, F_B,
-  /// F_A, F_K]: what the observer needs. Ignored by the first call after reset().
+  /// The actuator forces over the period that just ended, [T_U, F_B, F_A, F_K], as the machine
+  /// measured them (cylinder pressures; in simulation PlantStepResult::actuator_force()): what
+  /// the observer needs. The command is a fallback that makes the observer read a flow-starved
+  /// pump as a load. Ignored by the first call after reset().
   Eigen::Vector4d u_applied = Eigen::Vector4d::Zero();
 };
 

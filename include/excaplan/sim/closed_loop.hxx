@@ -172,7 +172,7 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
 
     const Vector8d x_true = plant_->state();
     const PlantStepResult r = plant_->step(out.u, options_.dt_plant);
-    u_applied_ = r.u_applied;  // reaches the observer with the next update()
+    u_applied_ = r.actuator_force();  // measured, as pressures would be; reaches the observer with the next update()
     {
       local::FamilyViolation applied;
       constraints_.report_stage(x_L, r.u_applied, true, true, applied);
@@ -190,8 +190,10 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
     stats.tip_square_error_sum += (tip - tip_global).squaredNorm();
     ++stats.tip_samples;
     if (t_ - t_restart_ >= options_.observer_warmup) {
-      stats.observer_error_square_sum += (dh - d).squaredNorm();
-      stats.disturbance_square_sum += d.squaredNorm();
+      // The pumps' cut is in the measured actuator force, so it is not the observer's to estimate.
+      const Eigen::Vector4d to_estimate = d - truth.pump;
+      stats.observer_error_square_sum += (dh - to_estimate).squaredNorm();
+      stats.disturbance_square_sum += to_estimate.squaredNorm();
     }
     ++stats.plant_steps;
     if (r.saturated) ++stats.saturated_steps;

@@ -176,6 +176,15 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       plain.overlap = 0.0;
       plain.spacing = std::max(plain.spacing, 0.1);
       replan(plain);
+      if (!succeeded(r.plan) && r.plan.status == nlp::Status::max_iterations) {
+        // A cut ground can leave the dig NLP slow rather than infeasible: a longer budget once.
+        global::GlobalPlannerOptions patient = options.planner;
+        patient.dig.solver.max_iterations *= 4;
+        global::GlobalPlan again = global::GlobalPlanner(model, patient).plan(task, options.backend);
+        r.plan_time += again.plan_time;
+        ++r.replans;
+        if (succeeded(again)) r.plan = std::move(again);
+      }
     }
     if (succeeded(r.plan)) volume_agrees();
     if (!r.plan.success() || !r.plan.has_trajectory) {

@@ -117,6 +117,11 @@ struct PlantStepResult {
   /// Mean cylinder-space force the pump limits took from the actuators over the step (N; swing
   /// N·m): u_applied plus this is what the cylinders realised.
   Eigen::Vector4d pump_force = Eigen::Vector4d::Zero();
+  /// What the cylinders exerted over the step: the saturated command less what the pumps could
+  /// not deliver. A machine's cylinder pressures measure this, and it is the observer's input:
+  /// fed the command instead, the observer reads the pumps' cut as a load the actuators cannot
+  /// hold, and the MPC stops the joint.
+  Eigen::Vector4d actuator_force() const noexcept { return u_applied + pump_force; }
   bool ok() const noexcept { return status == PlantStatus::ok; }
 };
 
