@@ -14,6 +14,8 @@
 using namespace excaplan;
 using excaplan::test::default_model;
 
+EXCAPLAN_TEST_ALLOCATION_COUNTER_IS_LIVE("[controller][malloc]")
+
 TEST_CASE("the controller and the interpolator do not allocate", "[controller][interpolator][malloc]") {
   const Model& m = default_model();
   FeedbackLinearizingPid pid(m);

@@ -13,6 +13,8 @@
 using namespace excaplan;
 using excaplan::test::default_model;
 
+EXCAPLAN_TEST_ALLOCATION_COUNTER_IS_LIVE("[observer][malloc]")
+
 TEST_CASE("MomentumObserver::update does not allocate", "[observer][malloc]") {
   const Model& m = default_model();
   MomentumObserver observer(m);

@@ -18,6 +18,8 @@ namespace {
 std::vector<double>* volatile g_sink = nullptr;  // keeps the compiler from eliding the allocation
 }
 
+EXCAPLAN_TEST_ALLOCATION_COUNTER_IS_LIVE("[plant][malloc]")
+
 TEST_CASE("the allocation counter sees heap allocations", "[plant][malloc]") {
   long by_new = 0, by_eigen = 0;
   double sum = 0.0;
@@ -35,7 +37,9 @@ TEST_CASE("the allocation counter sees heap allocations", "[plant][malloc]") {
     by_eigen = scope.allocations();
   }
   CHECK(by_new >= 1);
-  if (test::counts_malloc()) CHECK(by_eigen >= 1);  // Eigen allocates through std::malloc
+  // Eigen allocates through std::malloc, counted unless ASan owns malloc (the live-counter test
+  // above says so with a WARN then).
+  if (test::counts_malloc()) CHECK(by_eigen >= 1);
   CHECK(sum == 50.0);
 }
 

@@ -122,6 +122,8 @@ long heap_events(F&& f) {
 
 }  // namespace
 
+EXCAPLAN_TEST_ALLOCATION_COUNTER_IS_LIVE("[solver][no_malloc]")
+
 TEST_CASE("The allocation checks of this test are live", "[solver][no_malloc]") {
   // Proves the detectors fire here, so that zero counts below mean something. The operator-new
   // counter must; Eigen's check only fires when the linker kept this TU's copy of Eigen's inline

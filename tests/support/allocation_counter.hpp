@@ -112,6 +112,46 @@ class AllocationScope {
 /// True when malloc itself is counted (not only operator new).
 constexpr bool counts_malloc() { return EXCAPLAN_TEST_COUNTS_MALLOC != 0; }
 
+/// True in an AddressSanitizer build, where ASan owns malloc and only operator new is counted.
+constexpr bool under_asan() {
+#if defined(EXCAPLAN_TEST_UNDER_ASAN)
+  return true;
+#else
+  return false;
+#endif
+}
+
+/// What one operator new and one malloc, each in its own scope, were counted as.
+struct LivenessProbe {
+  long by_new = 0;     ///< allocations counted for `new int`
+  long by_malloc = 0;  ///< malloc calls counted for `std::malloc(64)`
+};
+
+/// Allocates once with new and once with malloc inside scopes. Through volatile pointers, so
+/// that the compiler can neither drop the pairs nor call glibc's malloc directly.
+inline LivenessProbe probe_liveness() {
+  static int* volatile by_new = nullptr;
+  static void* volatile by_malloc = nullptr;
+  using MallocFunction = void* (*)(std::size_t);
+  static volatile MallocFunction malloc_function = &std::malloc;
+  LivenessProbe r;
+  {
+    AllocationScope scope;
+    by_new = new int(7);
+    scope.stop();
+    r.by_new = scope.counts().allocations;
+  }
+  delete by_new;
+  {
+    AllocationScope scope;
+    by_malloc = malloc_function(64);
+    scope.stop();
+    r.by_malloc = scope.counts().malloc_calls;
+  }
+  std::free(by_malloc);
+  return r;
+}
+
 namespace allocation_counter_detail {
 inline void* raw_malloc(std::size_t n) noexcept {
 #if EXCAPLAN_TEST_COUNTS_MALLOC
@@ -149,6 +189,25 @@ inline void release(void* p) noexcept {
 }  // namespace allocation_counter_detail
 
 }  // namespace excaplan::test
+
+/// One TEST_CASE per executable that uses the counter (in the TU that holds the replacements):
+/// the operator-new counter is live, and so is the malloc counter unless AddressSanitizer owns
+/// malloc, which it says with a WARN. Outside ASan a malloc counter that is off (a libc other
+/// than glibc) fails, since every `malloc_calls == 0` check of the executable would be vacuous.
+/// Needs <catch2/catch.hpp>.
+#define EXCAPLAN_TEST_ALLOCATION_COUNTER_IS_LIVE(tags)                                                      \
+  TEST_CASE("the allocation counter of this executable is live", tags) {                                   \
+    const ::excaplan::test::LivenessProbe probe = ::excaplan::test::probe_liveness();                      \
+    INFO("counted: " << probe.by_new << " for new, " << probe.by_malloc << " for malloc");                 \
+    REQUIRE(probe.by_new == 1);                                                                            \
+    if (::excaplan::test::under_asan()) {                                                                  \
+      WARN("AddressSanitizer owns malloc: malloc/free are not counted in this build (only operator "      \
+           "new/delete), so the malloc_calls == 0 checks hold vacuously here; the Release pass counts them"); \
+    } else {                                                                                               \
+      REQUIRE(::excaplan::test::counts_malloc());                                                          \
+      REQUIRE(probe.by_malloc == 1);                                                                       \
+    }                                                                                                      \
+  }
 
 #ifndef EXCAPLAN_ALLOCATION_COUNTER_NO_REPLACEMENT
 namespace excaplan_heap = excaplan::test::allocation_counter_detail;

@@ -163,6 +163,8 @@ GlobalTrajectory stitched(const CubicSpline4& s, double T1, double T3) {
 
 }  // namespace
 
+EXCAPLAN_TEST_ALLOCATION_COUNTER_IS_LIVE("[trajectory][malloc]")
+
 TEST_CASE("trajectory: stitching checks the joins and samples without allocating", "[timing][trajectory][malloc]") {
   const Limits lim;
   const CubicSpline4 s = time_waypoints(wavy_points(20), lim, Eigen::Vector4d(0, 0.05, 0.05, 0.05),
