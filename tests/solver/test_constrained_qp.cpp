@@ -167,7 +167,6 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
     state_error = std::max(state_error, (solver.state(k) - X.segment(2 * k, 2)).cwiseAbs().maxCoeff());
   CHECK(input_error <= 1e-3);
   CHECK(state_error <= 1e-3);
-  const double qp_cost = 0.5 * ref.qp.U.dot(ref.qp.H * ref.qp.U) + ref.qp.g.dot(ref.qp.U);
   // The condensed cost drops the constant term: compare through the solver's own cost function.
   double cost = 0.0;
   {
@@ -179,7 +178,6 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
     }
     cost += problem.terminal_cost(x);
   }
-  (void)qp_cost;
   CHECK(info.cost == Approx(cost).epsilon(1e-5));
 
   SECTION("multipliers are non-negative, complementary, and satisfy the QP's KKT conditions") {
@@ -201,9 +199,7 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
     CHECK(lN >= 0.0);
     CHECK(std::abs(lN * solver.terminal_constraint_values()(0)) <= 1e-5 * std::max(1.0, lN));
     lambda_error = std::max(lambda_error, std::abs(lN - ref.qp.z(3 * n - 1)));
-    // The QP's own multipliers need not be the solver's: where active constraints are nearly
-    // dependent, many multiplier vectors satisfy the KKT conditions. What must hold is that the
-    // solver's are one of them: stationarity of the QP's Lagrangian at the solver's inputs.
+    // Stationarity of the QP's Lagrangian at the solver's inputs and multipliers.
     Eigen::VectorXd U(n), z(3 * n);
     for (int k = 0; k < n; ++k) {
       U(k) = solver.input(k)(0);
@@ -221,6 +217,44 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
     // multipliers are that far from KKT when the solver says solved; 2.5 % guards against a
     // regression until the solver's stopping test includes stationarity.
     CHECK(stationarity.cwiseAbs().maxCoeff() <= 2.5e-2 * scale);
+
+    // The multipliers themselves, against the QP's, on the constraints active by more than the
+    // tolerance (z_qp > tol, and the solver's value within tol of the bound). The active set
+    // is linearly independent, so the QP's multipliers are unique; but the velocity bounds are
+    // active in a chain of consecutive stages (rows differing by one input), which makes each
+    // of their multipliers ill-conditioned, while the isolated input bounds are not:
+    // - input bounds, one by one: measured 3.2 % of the largest (0.131 of 4.09);
+    // - velocity bounds, through the force they put on the inputs, G_v' z_v (well-conditioned):
+    //   measured 13.4 % of its largest entry (1.12 of 8.38). One by one they are up to 100 %
+    //   off: the AL has zeroed three whose constraint sits 1e-6 inside its bound.
+    // Bounds about 1.5x the measured; a sign error, a lost or doubled family fails either.
+    Eigen::VectorXd c_solver(3 * n);
+    for (int k = 0; k < n; ++k) {
+      const auto& c = solver.stage_constraint_values()[static_cast<std::size_t>(k)];
+      c_solver(2 * k) = c(0);
+      c_solver(2 * k + 1) = c(1);
+      if (k > 0) c_solver(2 * n + k - 1) = c(2);
+    }
+    c_solver(3 * n - 1) = solver.terminal_constraint_values()(0);
+    const Eigen::VectorXd& z_qp = ref.qp.z;
+    const double z_input_max = z_qp.head(2 * n).maxCoeff();
+    double multiplier_input_error = 0.0;
+    int inputs_active = 0;
+    for (int i = 0; i < 2 * n; ++i) {
+      if (z_qp(i) > tol && c_solver(i) >= -tol) {
+        ++inputs_active;
+        multiplier_input_error = std::max(multiplier_input_error, std::abs(z(i) - z_qp(i)));
+      }
+    }
+    const Eigen::MatrixXd G_v = ref.qp.G.bottomRows(n);
+    const Eigen::VectorXd force_qp = G_v.transpose() * z_qp.tail(n);
+    const double force_error = (G_v.transpose() * z.tail(n) - force_qp).cwiseAbs().maxCoeff();
+    INFO("input bounds: " << inputs_active << " active, max |lambda - z_qp| " << multiplier_input_error << " of " << z_input_max
+                          << "; velocity bounds: max |G_v'(lambda - z_qp)| " << force_error << " of "
+                          << force_qp.cwiseAbs().maxCoeff());
+    REQUIRE(inputs_active >= 3);
+    CHECK(multiplier_input_error <= 0.05 * z_input_max);
+    CHECK(force_error <= 0.2 * force_qp.cwiseAbs().maxCoeff());
   }
 
   SECTION("the per-family violation report matches an independent evaluation") {
