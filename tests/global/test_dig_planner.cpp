@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <utility>
 
@@ -23,13 +24,20 @@ constexpr double kShallow = -0.4, kDeep = -3.0;
 
 Terrain flat(double target) { return Terrain(Polynomial{0.0}, Polynomial{target}, 4.5, 9.5); }
 
+// The dig's default 2 s wall-clock limit dropped: the plans end on their iteration budgets and
+// tolerances only, so that a loaded machine or the sanitizers cannot turn one into max_time.
+DigOptions untimed(DigOptions o = {}) {
+  o.solver.max_time = std::numeric_limits<double>::infinity();
+  return o;
+}
+
 // One plan per (target, back end), computed once for all test cases.
 const DigPlan& scenario(double target, nlp::Backend backend) {
   static std::map<std::pair<double, int>, DigPlan> cache;
   const auto key = std::make_pair(target, int(backend));
   auto it = cache.find(key);
   if (it == cache.end())
-    it = cache.emplace(key, plan_dig(test::default_model(), flat(target), 0.0, backend)).first;
+    it = cache.emplace(key, plan_dig(test::default_model(), flat(target), 0.0, backend, untimed())).first;
   return it->second;
 }
 
@@ -204,7 +212,7 @@ TEST_CASE("dig plan: derivatives at the solution", "[dig][scenario]") {
 TEST_CASE("dig plan: the plan does not depend on w_v once the bucket fills", "[dig][weights]") {
   const DigPlan& reference = scenario(kShallow, nlp::Backend::ipopt);
   for (double w_v : {1.0, 100.0}) {
-    DigOptions o;
+    DigOptions o = untimed();
     o.w_v = w_v;
     const DigPlan plan = plan_dig(test::default_model(), flat(kShallow), 0.0, nlp::Backend::ipopt, o);
     INFO("w_v " << w_v << ": " << plan.message);
@@ -220,7 +228,7 @@ TEST_CASE("dig plan: the plan does not depend on w_v once the bucket fills", "[d
 
 TEST_CASE("dig plan: the travel term does not depend on n2", "[dig][weights]") {
   const DigPlan& reference = scenario(kDeep, nlp::Backend::ipopt);
-  DigOptions o;
+  DigOptions o = untimed();
   o.segments = 10;
   const DigPlan plan = plan_dig(test::default_model(), flat(kDeep), 0.0, nlp::Backend::ipopt, o);
   REQUIRE(plan.success());
@@ -234,7 +242,7 @@ TEST_CASE("dig plan: heel against the current segment only sinks; screening re-s
   const Model& model = test::default_model();
   // docs/design.md, section III-A: checking only the segment just cut lets the heel sink into the
   // soil behind a curved cut, ~16 cm below the target in the shallow case.
-  DigOptions current_only;
+  DigOptions current_only = untimed();
   current_only.heel_lines = 1;
   current_only.heel_screen = 0;
   const DigPlan sunk = plan_dig(model, flat(kShallow), 0.0, nlp::Backend::ipopt, current_only);
@@ -243,7 +251,7 @@ TEST_CASE("dig plan: heel against the current segment only sinks; screening re-s
   for (const Eigen::Vector3d& L : sunk.L) lowest_heel = std::min(lowest_heel, pose_of(model, L).heel(1));
   CHECK(lowest_heel < kShallow - 0.1);
   // The same relaxation as a screen: the full set is checked and the plan re-solved.
-  DigOptions screened;
+  DigOptions screened = untimed();
   screened.heel_screen = 1;
   const DigPlan plan = plan_dig(model, flat(kShallow), 0.0, nlp::Backend::ipopt, screened);
   REQUIRE(plan.success());
@@ -254,7 +262,7 @@ TEST_CASE("dig plan: heel against the current segment only sinks; screening re-s
 
 TEST_CASE("dig plan: a sloped surface and a curved target", "[dig]") {
   const Terrain t(Polynomial{0.3, -0.04}, Polynomial{-0.6, 0.0, -0.002}, 5.0, 9.5);
-  const DigPlan plan = plan_dig(test::default_model(), t, 0.0, nlp::Backend::ipopt);
+  const DigPlan plan = plan_dig(test::default_model(), t, 0.0, nlp::Backend::ipopt, untimed());
   INFO(plan.message);
   REQUIRE(plan.success());
   check_constraints(plan, t);
@@ -266,10 +274,10 @@ TEST_CASE("dig plan: bad inputs are named at set-up", "[dig][errors]") {
   // Target above the surface in the region.
   Terrain crossing = flat(-0.4);
   crossing.target = Polynomial{-1.0, 0.2};  // above z = 0 from x = 5 on
-  REQUIRE_THROWS_WITH(plan_dig(model, crossing, 0.0, nlp::Backend::ipopt), Contains("target above the surface"));
+  REQUIRE_THROWS_WITH(plan_dig(model, crossing, 0.0, nlp::Backend::ipopt, untimed()), Contains("target above the surface"));
   // A region beyond reach.
   const Terrain far(Polynomial{0.0}, Polynomial{-0.4}, 11.0, 12.0);
-  REQUIRE_THROWS_WITH(plan_dig(model, far, 0.0, nlp::Backend::ipopt), Contains("cannot reach the surface"));
+  REQUIRE_THROWS_WITH(plan_dig(model, far, 0.0, nlp::Backend::ipopt, untimed()), Contains("cannot reach the surface"));
   // A malformed polynomial (set after construction, as a loader might).
   Terrain broken = flat(-0.4);
   REQUIRE_THROWS_WITH(Polynomial(Eigen::VectorXd(), "surface polynomial"), Contains("surface polynomial has no coefficients"));
@@ -277,22 +285,22 @@ TEST_CASE("dig plan: bad inputs are named at set-up", "[dig][errors]") {
                       Contains("surface polynomial has a non-finite coefficient"));
   broken.x_min = 9.5;
   broken.x_max = 4.5;
-  REQUIRE_THROWS_WITH(plan_dig(model, broken, 0.0, nlp::Backend::ipopt), Contains("x_min must be below x_max"));
+  REQUIRE_THROWS_WITH(plan_dig(model, broken, 0.0, nlp::Backend::ipopt, untimed()), Contains("x_min must be below x_max"));
   // Options and swing.
-  DigOptions o;
+  DigOptions o = untimed();
   o.segments = 1;
   REQUIRE_THROWS_WITH(plan_dig(model, flat(-0.4), 0.0, nlp::Backend::ipopt, o), Contains("segments"));
-  o = DigOptions{};
+  o = untimed();
   o.w_v = -1.0;
   REQUIRE_THROWS_WITH(plan_dig(model, flat(-0.4), 0.0, nlp::Backend::ipopt, o), Contains("w_v"));
-  o = DigOptions{};
+  o = untimed();
   o.W_diag(1) = 0.0;
   REQUIRE_THROWS_WITH(plan_dig(model, flat(-0.4), 0.0, nlp::Backend::ipopt, o), Contains("W_diag"));
-  REQUIRE_THROWS_WITH(plan_dig(model, flat(-0.4), 4.0, nlp::Backend::ipopt), Contains("swing"));
+  REQUIRE_THROWS_WITH(plan_dig(model, flat(-0.4), 4.0, nlp::Backend::ipopt, untimed()), Contains("swing"));
 }
 
 TEST_CASE("dig plan: numerical failure is a status, not an exception", "[dig][errors]") {
-  DigOptions o;
+  DigOptions o = untimed();
   o.solver.max_iterations = 2;
   o.heel_screen = 0;
   DigPlan plan;

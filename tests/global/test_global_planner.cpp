@@ -10,11 +10,20 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 #include <string>
 
 using namespace excaplan;
 
 namespace {
+
+// The planner's options without the dig's 2 s wall-clock limit (the transfers have none), so
+// that the scenario plans end on iteration budgets and tolerances, the same on a loaded machine.
+global::GlobalPlannerOptions untimed_options() {
+  global::GlobalPlannerOptions o;
+  o.dig.solver.max_time = std::numeric_limits<double>::infinity();
+  return o;
+}
 
 global::GlobalTask shallow_task() {
   global::GlobalTask t;
@@ -165,7 +174,7 @@ namespace {
 global::GlobalPlan plan_scenario(const std::string& name, nlp::Backend backend) {
   const io::Scenario sc = io::load_scenario(std::string(EXCAPLAN_SOURCE_DIR) + "/examples/scenarios/" + name + ".json");
   const Model model(sc.machine);
-  return global::GlobalPlanner(model).plan(sc.task, backend);
+  return global::GlobalPlanner(model, untimed_options()).plan(sc.task, backend);
 }
 
 void check_full_plan(const global::GlobalPlan& plan) {
@@ -249,7 +258,7 @@ TEST_CASE("global: the stitched plans of the shipped scenarios are trackable", "
       INFO(name << " " << nlp::to_string(backend));
       const io::Scenario sc = io::load_scenario(std::string(EXCAPLAN_SOURCE_DIR) + "/examples/scenarios/" + name + ".json");
       const Model model(sc.machine);
-      const global::GlobalPlanner planner(model);
+      const global::GlobalPlanner planner(model, untimed_options());
       const global::GlobalPlan plan = planner.plan(sc.task, backend);
       INFO(plan.message);
       REQUIRE(plan.success());

@@ -56,6 +56,8 @@ class Counting {
 };
 }  // namespace
 
+EXCAPLAN_TEST_ALLOCATION_COUNTER_IS_LIVE("[local][no_allocation]")
+
 TEST_CASE("LocalPlanner::plan() does not allocate", "[local][no_allocation]") {
   using excaplan::local::LocalPlanner;
   const local_test::QuinticMove move{Eigen::Vector4d(0.0, 2.8, 3.0, 2.2), Eigen::Vector4d(0.3, 3.35, 4.0, 2.4), 2.0,
@@ -68,8 +70,15 @@ TEST_CASE("LocalPlanner::plan() does not allocate", "[local][no_allocation]") {
     qd.col(i) = move(0.01 * i).qdot;
   }
   const excaplan::local::SampledReference sampled(0.0, 0.01, q, qd);
-  excaplan::local::LocalPlannerOptions options;  // the defaults, wall-clock budget included
+  // Iteration budgets only, so that the same calls take the same paths on any machine; the
+  // wall-clock stop has its own planner below, on a budget that every solve exceeds.
+  excaplan::local::LocalPlannerOptions options;
+  options.max_time = 0.0;
   LocalPlanner planner(excaplan::test::default_model(), ref, options);
+  excaplan::local::LocalPlannerOptions timed = options;
+  timed.max_time = 1e-9;
+  timed.cold_start_max_time = 1e-9;
+  LocalPlanner timed_planner(excaplan::test::default_model(), ref, timed);
   const double nan = std::numeric_limits<double>::quiet_NaN();
   local_test::Vector8d x = local_test::at_rest(move.qa);
   const Eigen::Vector4d load(0.0, -5e4, -1e5, -2e4);
@@ -94,13 +103,16 @@ TEST_CASE("LocalPlanner::plan() does not allocate", "[local][no_allocation]") {
   for (int i = 0; i < 10; ++i) x = planner.plan(0.16 + 0.02 * i, x, load).states[1];
   planner.reset();
   (void)planner.plan(0.5, x, load);
+  // Cold, then warm, each stopped by the clock.
+  for (int i = 0; i < 5; ++i) (void)timed_planner.plan(0.02 * i, x, load);
   count.stop();
-  INFO("plans: " << plans + 17 << ", heap calls: " << count.heap() << ", malloc/free calls: " << count.malloc_heap()
+  INFO("plans: " << plans + 22 << ", heap calls: " << count.heap() << ", malloc/free calls: " << count.malloc_heap()
                   << ", Eigen malloc assertions: " << count.eigen());
   CHECK(count.heap() == 0);
   if (count.eigen() != 0) WARN("Eigen reported " << count.eigen() << " allocations (see the file comment)");
   // Eigen's dynamic objects allocate through malloc, not operator new: Eigen's AD atan2 did so
   // once per model Jacobian (43 000 calls per plan) until the linkage used detail::atan2.
+  if (!excaplan::test::counts_malloc()) WARN("malloc is not counted in this build: the next check is vacuous here");
   CHECK(count.malloc_heap() == 0);
 }
 

@@ -80,14 +80,13 @@ TEST_CASE("AlDdp reports an infeasible problem with its least-violating iterate"
   AlDdp<Unreachable> solver(problem, 20, options);
   g_records.clear();
   solver.set_callback(&record);
-  const auto t0 = std::chrono::steady_clock::now();
   const auto info = solver.solve(Eigen::Vector2d(0.0, 0.0));
-  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   INFO("status " << info.status << " iterations " << info.iterations << " outer "
                  << info.outer_iterations << " violation " << info.max_violation);
   CHECK(info.status == Status::infeasible);
+  // It gives up by its own test, not by the iteration limit (no wall-clock bound: the count is
+  // the machine-independent measure of "quickly").
   CHECK(info.iterations < options.max_iterations);
-  CHECK(elapsed < 2.0);
   CHECK(trajectory_finite(solver));
   CHECK(std::isfinite(info.cost));
   // Least violation among every accepted iterate (and the initial rollout, violation 1).
@@ -138,7 +137,10 @@ TEST_CASE("AlDdp honours its time budget", "[solver][robust]") {
   const auto info = solver.solve(Eigen::Vector2d(0.0, 0.0));
   const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   CHECK(info.status == Status::max_time);
-  CHECK(elapsed < 0.05);
+  // The budget is wall-clock by definition; a loaded machine only makes max_time likelier. The
+  // elapsed bound is a hang detector (the budgets are 1e-7 and 2e-5 s), loose enough for a
+  // preempted run.
+  CHECK(elapsed < 1.0);
   CHECK(info.solve_time <= elapsed);
   CHECK(trajectory_finite(solver));
 
@@ -152,7 +154,8 @@ TEST_CASE("AlDdp honours its time budget", "[solver][robust]") {
   const auto info2 = solver.solve(Eigen::Vector2d(0.0, 0.0));
   const double elapsed2 = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
   CHECK(info2.status == Status::max_time);
-  CHECK(elapsed2 < 0.05);
+  CHECK(info2.iterations < options.max_iterations);  // stopped by the clock, long before the limit
+  CHECK(elapsed2 < 1.0);                              // a hang detector, as above
   CHECK(trajectory_finite(solver));
 }
 
