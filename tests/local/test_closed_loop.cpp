@@ -4,6 +4,8 @@
 // constraints and not blow up.
 #include <catch2/catch.hpp>
 
+#include <iomanip>
+
 #include "excaplan/control/motion_controller.hpp"
 #include "excaplan/sim/plant.hpp"
 #include "local/local_fixtures.hpp"
@@ -119,19 +121,22 @@ TEST_CASE("Closed loop through a shallow scoop: plant, observer, FL-PID and MPC 
   SECTION("with the momentum observer") {
     const LoopResult r = close_loop(move, duration, excaplan::PlantOptions{}, true);
     INFO("plans " << r.plans << ", solved " << r.solved << ", worst plan violation " << r.worst_plan_violation
-                  << ", plant flow " << r.max_plant_flow.transpose() << ", plant power " << r.max_plant_power
+                  << std::setprecision(10) << ", plant flow " << r.max_plant_flow.transpose() << ", plant power " << r.max_plant_power
                   << ", stroke overshoot " << r.worst_stroke_overshoot << ", tracking " << r.max_tracking_error
                   << ", final " << r.final_error << ", |Delta_hat_L| " << r.max_disturbance_estimate);
     REQUIRE(r.finite);
     CHECK(r.unusable == 0);
-    CHECK(r.worst_plan_violation <= 1e-3);
+    CHECK(r.worst_plan_violation <= 1e-6);  // measured 0 (was 1e-3)
     CHECK(r.worst_stroke_overshoot <= 1e-3);
-    // The plant follows the plans closely, so its own flows and power stay near the limits the
-    // plans respect (the PID's tracking error on top: the plans are exact, the plant is not).
-    CHECK(r.max_plant_flow.maxCoeff() < 1.15);
-    CHECK(r.max_plant_power < 1.15);
+    // The plant's pumps limit its flows (pump-limited plant, the default) and the FL-PID keeps
+    // its command within them: measured flow 1.0 / 1.0 of the limits (both pumps at their
+    // limit, as the fast move asks), power 0.57; final error 1.3e-3. Bounds: the limits to a
+    // small tolerance (were 1.15x), the final error at 1.5x measured (was 0.02).
+    CHECK(r.max_plant_flow.maxCoeff() <= 1.0 + 1e-6);
+    CHECK(r.max_plant_flow.minCoeff() >= 0.95);  // the pumps were worked: the bound is not vacuous
+    CHECK(r.max_plant_power <= 1.0 + 1e-6);
     CHECK(r.max_disturbance_estimate > 1e4);  // the soil and friction did push back
-    CHECK(r.final_error < 0.02);
+    CHECK(r.final_error < 2e-3);
   }
   SECTION("without an observer the loop is still stable (and the plans still feasible)") {
     // Unmodelled soil, friction and payload then go uncompensated: the bucket lags and may not
@@ -141,7 +146,7 @@ TEST_CASE("Closed loop through a shallow scoop: plant, observer, FL-PID and MPC 
                                  << r.final_error);
     REQUIRE(r.finite);
     CHECK(r.unusable == 0);
-    CHECK(r.worst_plan_violation <= 1e-3);
+    CHECK(r.worst_plan_violation <= 1e-6);  // measured 0 (was 1e-3)
     CHECK(r.worst_stroke_overshoot <= 1e-3);
   }
 }
@@ -240,7 +245,7 @@ TEST_CASE("MPC in the loop tracks a cosine blend between two tip poses through a
   REQUIRE(r.finite);
   CHECK(r.unusable == 0);
   CHECK(r.tip_rms <= 0.02);
-  CHECK(r.worst_plan_violation <= 1e-3);
-  CHECK(r.final_error < 5e-3);
+  CHECK(r.worst_plan_violation <= 1e-6);  // measured 0 (was 1e-3)
+  CHECK(r.final_error < 2e-3);  // measured 1.36e-3 (was 5e-3); tip RMS measured 1.69 cm
   CHECK(r.max_disturbance_estimate > 1e3);  // the load was felt
 }

@@ -1,6 +1,6 @@
 // Closed-loop excavation end to end: one pass of each shipped scenario through
-// simulate_excavation against the acceptance thresholds; the logged closed loop obeys the plant's
-// dynamics; a buried rock and sensor noise during the dig break no limit of the local plans and
+// simulate_excavation against the acceptance thresholds; the log is consistent with the definition
+// of its disturbance; a buried rock and sensor noise during the dig break no limit of the local plans and
 // produce no NaN; scenario files with a bad key or value fail with a message naming it.
 //
 // Nothing here depends on the wall clock: the local planner runs on its iteration budgets only
@@ -21,6 +21,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <iomanip>
 #include <limits>
 #include <string>
 #include <vector>
@@ -65,11 +66,11 @@ bool finite(const ClosedLoopStats& s) {
          std::isfinite(s.disturbance_square_sum);
 }
 
-void check_violations(const local::FamilyViolation& v) {
-  CHECK(v.force <= 1e-3);
-  CHECK(v.power <= 1e-3);
-  CHECK(v.stroke <= 1e-3);
-  CHECK(v.flow <= 1e-3);
+void check_violations(const local::FamilyViolation& v, double bound = 1e-3) {
+  CHECK(v.force <= bound);
+  CHECK(v.power <= bound);
+  CHECK(v.stroke <= bound);
+  CHECK(v.flow <= bound);
 }
 
 /// Residuals of eq. (2) along a log with one sample per plant step (see the test case).
@@ -109,23 +110,56 @@ TEST_CASE("excavation: one pass of each shipped scenario meets the issue's thres
   const ExcavationOptions options = deterministic_options(sc);
   const ExcavationResult run = simulate_excavation(model, sc.task, options);
   INFO(to_string(run.status) << ": " << run.message);
-  // A run beyond a limit says so; with the pump-limited plant neither pass exceeds one.
-  REQUIRE((run.ok() || run.status == ExcavationStatus::limits_exceeded));
+  // Neither pass breaks a limit with the pump-limited plant (a run beyond one would end
+  // limits_exceeded and say so).
+  REQUIRE(run.ok());
   REQUIRE(run.passes.size() == 1);
   const ClosedLoopStats& st = run.stats;
+  const bool deep = name == "deep";
+  // What the plant did (M3): its realised pump flows and power, every plant step, against the
+  // machine's limits.
+  const Limits& lim = model.limits();
+  std::vector<double> flow_ratio, power_ratio;
+  for (const ClosedLoopSample& s : run.log) {
+    flow_ratio.push_back(std::max(s.flow(0) / lim.pump_flow_max(0), s.flow(1) / lim.pump_flow_max(1)));
+    power_ratio.push_back(s.power / lim.power_max);
+  }
+  REQUIRE(!flow_ratio.empty());
+  const double flow_max = *std::max_element(flow_ratio.begin(), flow_ratio.end());
+  const double power_max = *std::max_element(power_ratio.begin(), power_ratio.end());
+  INFO(std::setprecision(10) << "tip RMS " << st.tip_rms_error() << " m, observer " << st.observer_rel_rms_error()
+                             << ", volume " << run.total_volume() << " m3, plan violation " << st.max_violation.max()
+                             << ", applied " << st.max_applied_violation.max() << ", infeasible stages "
+                             << st.infeasible_stages << "; plant flow / limit: max " << flow_max << ", p99 "
+                             << quantile(flow_ratio, 0.99) << "; power / limit: max " << power_max << ", p99 "
+                             << quantile(power_ratio, 0.99) << "; flow-limited " << st.flow_limited_time << " s");
   CHECK(st.plant_failures == 0);
   CHECK(st.mpc_calls > 0);
   CHECK(st.mpc_unusable == 0);
-  check_violations(st.max_violation);
-  CHECK(st.max_applied_violation.force <= 1e-3);
-  CHECK(st.max_applied_violation.power <= 1e-3);
-  CHECK(st.max_applied_violation.stroke <= 1e-3);
-  CHECK(st.max_applied_violation.flow <= 1e-3);
+  // Thresholds at about 1.5x what this code measures (deterministic budgets, one pass over the
+  // whole region; shallow / deep), measured at 2b56b85:
+  // - returned plans and what the plant was given and did: measured 0 / 1.5e-16 and 0 / 6e-16
+  //   (the feasibility filter's own test holds them to 1e-9): bound 1e-6, not 1e-3;
+  check_violations(st.max_violation, 1e-6);
+  check_violations(st.max_applied_violation, 1e-6);
   CHECK(run.ok() == (st.max_applied_violation.max() <= 1e-3 && st.max_violation.max() <= 1e-3));
-  CHECK(st.tip_rms_error() <= 0.05);
-  CHECK(st.observer_rel_rms_error() <= 0.2);
-  CHECK(run.total_volume() >= 1.0);
-  CHECK(run.total_volume() <= model.parameters().bucket_capacity.volume_max + 1e-9);
+  // - every stage the filter saw could be made feasible (the starts are feasible): measured 0;
+  CHECK(st.infeasible_stages == 0);
+  // - tip RMS measured 1.82 / 2.77 cm: bounds 2.7 / 4.2 cm (were 5 cm);
+  CHECK(st.tip_rms_error() <= (deep ? 0.042 : 0.027));
+  // - observer RMS(dh - d) / RMS(d) measured 0.028 / 0.048: bounds 0.042 / 0.072 (were 0.2);
+  CHECK(st.observer_rel_rms_error() <= (deep ? 0.072 : 0.042));
+  // - volume: measured 1.27 m3 = V_max on both (the bucket full): at least 95 % of it.
+  const double v_max = model.parameters().bucket_capacity.volume_max;
+  CHECK(run.total_volume() >= 0.95 * v_max);
+  CHECK(run.total_volume() <= v_max + 1e-9);
+  // - the plant's pumps (pump-limited, on by default) never deliver more than their flow:
+  //   measured max 0.919 / 1.000 (p99 0.887 / 0.963), deep at the limit for 0.154 s; a small tolerance for the sample at the end of a step; and the
+  //   run works them (at least 0.6 / 0.95 of the flow at its peak), so the bound is not vacuous;
+  CHECK(flow_max <= 1.0 + 1e-6);
+  CHECK(flow_max >= (deep ? 0.95 : 0.6));
+  // - nor more power than the engine's: measured max 0.454 / 0.792 (p99 0.333 / 0.543).
+  CHECK(power_max <= 1.0 + 1e-6);
   // The soil in the bucket came out of the terrain: the bucket width times the area the pass
   // cut is at least the payload (more when the bucket overflowed and the excess spilled).
   REQUIRE(run.surfaces.size() == 2);
@@ -139,7 +173,10 @@ TEST_CASE("excavation: one pass of each shipped scenario meets the issue's thres
   CHECK(all_finite);
 }
 
-TEST_CASE("excavation: the closed-loop log obeys the plant dynamics, M_0 qddot + h_0 = J^T u + d", "[excavation][dynamics]") {
+TEST_CASE("excavation: log consistency, the logged d closes M_0 qddot + h_0 = J^T u + d along the run", "[excavation][dynamics]") {
+  // A consistency test of the log, not of the physics: d is defined by this balance, so it
+  // checks the bookkeeping (sign, convention, sampling) and the integration. The force laws
+  // inside d are checked against their formulas in test_plant_physics.cpp.
   // Deep, one pass: soil, friction, end stops and a payload of up to ~2 t all in d.
   const io::Scenario sc = io::load_scenario(scenario_file("deep"));
   const Model model(sc.machine);
