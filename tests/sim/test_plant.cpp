@@ -120,9 +120,14 @@ TEST_CASE("actuator forces saturate at the limits, and the saturation is reporte
   CHECK(inside.u_applied == 0.5 * expected);
 }
 
-TEST_CASE("the logged disturbance obeys the dynamics: M qddot + h - J^T u = Delta", "[plant][disturbance]") {
+TEST_CASE("log consistency: the logged Delta closes M qddot + h - J^T u = Delta, and its parts add up", "[plant][disturbance]") {
+  // Bookkeeping and integration, with the plant's own model on both sides; the force laws
+  // themselves are checked against their formulas in test_plant_physics.cpp.
+  // Friction, a sinusoidal injected load and, in the soil (the tip 0.4 m below a raised
+  // surface), the soil force; out of it (the surface far below) the same motion without soil.
+  const bool in_soil = GENERATE(true, false);
+  INFO((in_soil ? "in the soil" : "out of the soil"));
   const Model& m = default_model();
-  // Friction, soil (the tip 0.4 m below a raised surface), a sinusoidal injected load.
   const Eigen::Vector4d q0 = test::pose_at(m, 7.0, -0.2, 1.6, 0.2);
   PlantOptions o;
   o.payload = false;
@@ -130,7 +135,7 @@ TEST_CASE("the logged disturbance obeys the dynamics: M qddot + h - J^T u = Delt
   o.pump_limits = false;  // the pumps' part is a mean over the step, not a sample
   o.external.sine_amplitude = Eigen::Vector4d(3e3, 2e4, 1e4, 3e3);
   o.external.sine_period = 0.7;
-  Plant plant(m, HeightProfile(Polynomial{0.2}, 0.0, 12.0, 0.02), o, q0);
+  Plant plant(m, HeightProfile(Polynomial{in_soil ? 0.2 : -5.0}, 0.0, 12.0, 0.02), o, q0);
   plant.reset(q0, Eigen::Vector4d(0.15, -0.05, 0.2, 0.3));  // moving: no velocity reversal in the window
   const Eigen::Vector4d u = holding_forces(m, q0) + Eigen::Vector4d(5e3, -5e4, 6e4, 2e4);
   std::vector<Vector8d> x;
@@ -141,7 +146,7 @@ TEST_CASE("the logged disturbance obeys the dynamics: M qddot + h - J^T u = Delt
     logs.push_back(plant.true_disturbance());
   }
   const double dt = plant.options().dt;
-  int soil_steps = 0;
+  int soil_steps = 0, smooth_samples = 0, transient_samples = 0;
   double worst = 0.0, worst_transient = 0.0;
   for (size_t k = 1; k + 1 < x.size(); ++k) {
     const Eigen::Vector4d q = x[k].head<4>(), qd = x[k].tail<4>();
@@ -160,24 +165,39 @@ TEST_CASE("the logged disturbance obeys the dynamics: M qddot + h - J^T u = Delt
     const bool smooth = k >= 100 && J.cwiseProduct(qd).cwiseAbs().minCoeff() > 5e-3;
     // While the soil force is being mobilised (0 < m < 1, loading speeds under 2 cm/s) it moves
     // by up to P within a step: central differences cannot resolve that, so those samples are
-    // not compared.
+    // not compared. In the soil that is every sample after the first few: the soil holds the
+    // bucket to a creep below 2 cm/s (so the residual is compared out of the soil only).
     auto ramping = [&](size_t i) {
       const double mob = logs[i].soil_force.mobilisation;
       return logs[i].soil_force.in_contact() && mob > 0.0 && mob < 1.0;
     };
     const bool resolvable = !ramping(k - 1) && !ramping(k) && !ramping(k + 1);
-    double& bucket = smooth ? worst : worst_transient;
-    if (resolvable) bucket = std::max(bucket, residual);
+    if (resolvable) {
+      double& bucket = smooth ? worst : worst_transient;
+      bucket = std::max(bucket, residual);
+      ++(smooth ? smooth_samples : transient_samples);
+    }
     if (logs[k].soil_force.in_contact()) ++soil_steps;
     // The parts add up.
     CHECK((logs[k].friction + logs[k].soil + logs[k].external + logs[k].end_stop - delta).cwiseAbs().maxCoeff() <=
           1e-9 * scale);
   }
-  CHECK(worst < 1e-5);            // central differences of RK4 samples at 1 ms: measured ≈ 2e-6
-  CHECK(worst_transient < 1e-2);  // measured ≈ 2.5e-3 (relative to max |J^T u|)
-  CHECK(soil_steps > 250);
+  INFO("residual / max |J^T u|: smooth " << worst << " over " << smooth_samples << " samples, transient "
+                                         << worst_transient << " over " << transient_samples);
   CHECK(logs.back().friction.cwiseAbs().maxCoeff() > 100.0);
-  CHECK(logs.back().soil.cwiseAbs().maxCoeff() > 1e3);
+  if (in_soil) {
+    CHECK(soil_steps > 250);
+    CHECK(logs.back().soil.cwiseAbs().maxCoeff() > 1e3);
+  } else {
+    CHECK(soil_steps == 0);
+    // Until this test ran out of the soil too, no sample qualified and both bounds held vacuously.
+    CHECK(smooth_samples > 100);
+    CHECK(transient_samples > 50);
+    // Central differences of RK4 samples at 1 ms, relative to max |J^T u|: measured 2.25e-6
+    // over 169 smooth samples and 5.4e-4 over 129 transient ones; bounds 1.5x.
+    CHECK(worst < 3.5e-6);
+    CHECK(worst_transient < 8e-4);
+  }
 }
 
 TEST_CASE("a dig cuts the terrain along the tip path and fills the bucket up to V_cap", "[plant][terrain][payload]") {
