@@ -6,23 +6,37 @@
 #include <unsupported/Eigen/AutoDiff>
 
 using namespace excaplan;
-using excaplan::test::default_model;
+
+namespace {
+// Every test case runs on the default machine and on the one with lateral centres of mass and
+// distinct principal inertias (model_fixtures.hpp), so that the lateral-COM terms reach the
+// cylinder-space dynamics and their AD and analytic derivatives too.
+const Model* g_machine = nullptr;
+const Model& machine() { return g_machine != nullptr ? *g_machine : excaplan::test::default_model(); }
+}  // namespace
+
+#define ON_BOTH_MACHINES()                                                                                      \
+  const int which_machine = GENERATE(0, 1);                                                                     \
+  g_machine = which_machine == 0 ? &excaplan::test::default_model() : &excaplan::test::lateral_com_model();     \
+  INFO("machine " << machine().parameters().name)
 
 TEST_CASE("M_L = J_L^T M_theta J_L is symmetric positive definite", "[cylinder_dynamics]") {
-  const CylinderDynamics& cd = default_model().cylinder_dynamics();
+  ON_BOTH_MACHINES();
+  const CylinderDynamics& cd = machine().cylinder_dynamics();
   std::mt19937 rng(41);
   for (const Eigen::Vector4d& L : test::random_cylinder_lengths(300, 41)) {
     const auto t = cd.terms(L, test::random_velocity(rng, 0.3), 900.0);
     CHECK((t.M_L - t.M_L.transpose()).cwiseAbs().maxCoeff() < 1e-9 * t.M_L.norm());
     CHECK(Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d>(t.M_L).eigenvalues().minCoeff() > 0.0);
-    const Eigen::Matrix4d JL = default_model().linkage().jacobian_L(L);
-    CHECK((t.M_L - JL.transpose() * default_model().joint_dynamics().mass_matrix(t.q_theta, 900.0) * JL).norm() <
+    const Eigen::Matrix4d JL = machine().linkage().jacobian_L(L);
+    CHECK((t.M_L - JL.transpose() * machine().joint_dynamics().mass_matrix(t.q_theta, 900.0) * JL).norm() <
           1e-9 * t.M_L.norm());
   }
 }
 
 TEST_CASE("cylinder-space and joint-space dynamics predict the same motion", "[cylinder_dynamics]") {
-  const Model& m = default_model();
+  ON_BOTH_MACHINES();
+  const Model& m = machine();
   const CylinderDynamics& cd = m.cylinder_dynamics();
   std::mt19937 rng(42);
   for (const Eigen::Vector4d& L : test::random_cylinder_lengths(200, 42, 1e-3)) {
@@ -43,7 +57,8 @@ TEST_CASE("cylinder-space and joint-space dynamics predict the same motion", "[c
 }
 
 TEST_CASE("h_L equals the cylinder forces needed for zero cylinder acceleration", "[cylinder_dynamics]") {
-  const CylinderDynamics& cd = default_model().cylinder_dynamics();
+  ON_BOTH_MACHINES();
+  const CylinderDynamics& cd = machine().cylinder_dynamics();
   std::mt19937 rng(43);
   for (const Eigen::Vector4d& L : test::random_cylinder_lengths(100, 43)) {
     const Eigen::Vector4d Ld = test::random_velocity(rng, 0.3), Ldd = test::random_velocity(rng, 1.0);
@@ -54,8 +69,9 @@ TEST_CASE("h_L equals the cylinder forces needed for zero cylinder acceleration"
 }
 
 TEST_CASE("AD derivatives of M_L and h_L w.r.t. x = [q_L; qdot_L] match finite differences", "[cylinder_dynamics][autodiff]") {
+  ON_BOTH_MACHINES();
   using AD = Eigen::AutoDiffScalar<Eigen::Matrix<double, 8, 1>>;
-  const CylinderDynamics& cd = default_model().cylinder_dynamics();
+  const CylinderDynamics& cd = machine().cylinder_dynamics();
   std::mt19937 rng(44);
   for (const Eigen::Vector4d& L : test::random_cylinder_lengths(20, 44, 1e-2)) {
     const Eigen::Vector4d Ld = test::random_velocity(rng, 0.3);
@@ -87,7 +103,8 @@ TEST_CASE("AD derivatives of M_L and h_L w.r.t. x = [q_L; qdot_L] match finite d
 }
 
 TEST_CASE("inverse_dynamics_jacobian: u = M_L v + h_L and its Jacobians against finite differences", "[cylinder_dynamics][derivatives]") {
-  const CylinderDynamics& cd = default_model().cylinder_dynamics();
+  ON_BOTH_MACHINES();
+  const CylinderDynamics& cd = machine().cylinder_dynamics();
   std::mt19937 rng(45);
   for (const Eigen::Vector4d& L : test::random_cylinder_lengths(50, 45, 1e-2)) {
     const Eigen::Vector4d Ld = test::random_velocity(rng, 0.3), v = test::random_velocity(rng, 1.0);
@@ -106,7 +123,8 @@ TEST_CASE("inverse_dynamics_jacobian: u = M_L v + h_L and its Jacobians against 
 }
 
 TEST_CASE("terms_jacobian: dM_L/dq_L and dh_L/dx against finite differences", "[cylinder_dynamics][derivatives]") {
-  const CylinderDynamics& cd = default_model().cylinder_dynamics();
+  ON_BOTH_MACHINES();
+  const CylinderDynamics& cd = machine().cylinder_dynamics();
   std::mt19937 rng(46);
   for (const Eigen::Vector4d& L : test::random_cylinder_lengths(50, 46, 1e-2)) {
     const Eigen::Vector4d Ld = test::random_velocity(rng, 0.3);

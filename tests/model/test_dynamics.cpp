@@ -10,7 +10,18 @@ using excaplan::test::default_model;
 
 namespace {
 
-const JointDynamics& dyn() { return default_model().joint_dynamics(); }
+// The machine under test: the default one, or the one with lateral centres of mass and three
+// distinct principal inertias per body (model_fixtures.hpp), so that the lateral-COM branch of
+// the dynamics and its derivatives run in every check below that calls on_both_machines().
+const Model* g_machine = nullptr;
+const Model& machine() { return g_machine != nullptr ? *g_machine : default_model(); }
+const JointDynamics& dyn() { return machine().joint_dynamics(); }
+
+/// Sections the test case once per machine (Catch re-runs it for each GENERATE value).
+#define ON_BOTH_MACHINES()                                                                        \
+  const int which_machine = GENERATE(0, 1);                                                       \
+  g_machine = which_machine == 0 ? &default_model() : &excaplan::test::lateral_com_model();       \
+  INFO("machine " << machine().parameters().name)
 
 /// The Lagrangian's equations of motion by finite differences of T and V only:
 /// tau = d/dt dT/dqdot - dT/dq + dV/dq, along q(t) = q + t qdot + t^2/2 qddot.
@@ -31,6 +42,7 @@ Eigen::Vector4d lagrange_by_fd(const Eigen::Vector4d& q, const Eigen::Vector4d& 
 }  // namespace
 
 TEST_CASE("M_theta is symmetric positive definite over the region, with and without payload", "[dynamics]") {
+  ON_BOTH_MACHINES();
   for (const Eigen::Vector4d& q : test::random_joint_angles(500, 31)) {
     for (double payload : {0.0, 2300.0}) {
       const Eigen::Matrix4d M = dyn().mass_matrix(q, payload);
@@ -41,6 +53,7 @@ TEST_CASE("M_theta is symmetric positive definite over the region, with and with
 }
 
 TEST_CASE("dM/dq matches finite differences of M", "[dynamics][derivatives]") {
+  ON_BOTH_MACHINES();
   for (const Eigen::Vector4d& q : test::random_joint_angles(100, 32)) {
     const auto d = dyn().mass_matrix_derivatives(q, 1000.0);
     for (int i = 0; i < 4; ++i) {
@@ -59,6 +72,7 @@ TEST_CASE("dM/dq matches finite differences of M", "[dynamics][derivatives]") {
 }
 
 TEST_CASE("G_theta is the gradient of the potential energy", "[dynamics][derivatives]") {
+  ON_BOTH_MACHINES();
   for (const Eigen::Vector4d& q : test::random_joint_angles(100, 33)) {
     const Eigen::MatrixXd fd =
         test::jacobian([&](const Eigen::Vector4d& x) { return dyn().potential_energy(x, 500.0); }, q);
@@ -68,6 +82,7 @@ TEST_CASE("G_theta is the gradient of the potential energy", "[dynamics][derivat
 }
 
 TEST_CASE("Mdot = C + C^T and Mdot - 2C is skew-symmetric", "[dynamics]") {
+  ON_BOTH_MACHINES();
   std::mt19937 rng(34);
   for (const Eigen::Vector4d& q : test::random_joint_angles(200, 34)) {
     const Eigen::Vector4d qd = test::random_velocity(rng, 1.0);
@@ -87,6 +102,7 @@ TEST_CASE("Mdot = C + C^T and Mdot - 2C is skew-symmetric", "[dynamics]") {
 }
 
 TEST_CASE("inverse dynamics equals the Lagrangian's equations of motion", "[dynamics]") {
+  ON_BOTH_MACHINES();
   std::mt19937 rng(35);
   for (const Eigen::Vector4d& q : test::random_joint_angles(30, 35, 0.05)) {
     const Eigen::Vector4d qd = test::random_velocity(rng, 0.8), qdd = test::random_velocity(rng, 2.0);
@@ -100,6 +116,7 @@ TEST_CASE("inverse dynamics equals the Lagrangian's equations of motion", "[dyna
 }
 
 TEST_CASE("swing and pitch are coupled: swinging loads the boom, reaching loads the swing", "[dynamics]") {
+  ON_BOTH_MACHINES();
   const Eigen::Vector4d q(0.0, -0.4, 1.6, 1.0);
   // Centrifugal: a swing rate pushes the boom outward (a torque about the boom foot).
   const Eigen::Vector4d h_swing = dyn().nonlinear_effects(q, Eigen::Vector4d(0.8, 0, 0, 0)) - dyn().gravity(q);
@@ -113,6 +130,7 @@ TEST_CASE("swing and pitch are coupled: swinging loads the boom, reaching loads 
 }
 
 TEST_CASE("forward dynamics inverts inverse dynamics", "[dynamics]") {
+  ON_BOTH_MACHINES();
   std::mt19937 rng(36);
   for (const Eigen::Vector4d& q : test::random_joint_angles(200, 36)) {
     const Eigen::Vector4d qd = test::random_velocity(rng), qdd = test::random_velocity(rng, 3.0);
@@ -122,6 +140,7 @@ TEST_CASE("forward dynamics inverts inverse dynamics", "[dynamics]") {
 }
 
 TEST_CASE("the passive plant conserves energy (u = 0, RK4 at 1 ms for 2 s)", "[dynamics][energy]") {
+  ON_BOTH_MACHINES();
   const double payload = 1200.0;
   Eigen::Matrix<double, 8, 1> x;
   x << 0.3, -0.3, 1.7, 0.9, 0.6, 0.2, -0.4, 0.5;
@@ -149,7 +168,8 @@ TEST_CASE("the passive plant conserves energy (u = 0, RK4 at 1 ms for 2 s)", "[d
 }
 
 TEST_CASE("static holding forces balance gravity", "[dynamics]") {
-  const Model& m = default_model();
+  ON_BOTH_MACHINES();
+  const Model& m = machine();
   for (const Eigen::Vector4d& q : test::random_joint_angles(100, 37)) {
     // Cylinder forces u that hold the machine still: J_theta^T u = G.
     const Eigen::Matrix4d Jt = m.linkage().jacobian_theta(q);
@@ -170,6 +190,7 @@ TEST_CASE("static holding forces balance gravity", "[dynamics]") {
 }
 
 TEST_CASE("payload adds its mass at the bucket", "[dynamics]") {
+  g_machine = &default_model();  // the formula below has no lateral offset
   const Eigen::Vector4d q(0.0, 0.2, 1.2, 1.5);
   const double m = 1800.0;
   // Gravity difference equals the payload's weight moment about each joint.
@@ -184,6 +205,7 @@ TEST_CASE("payload adds its mass at the bucket", "[dynamics]") {
 }
 
 TEST_CASE("AutoDiffScalar through the dynamics equals the analytic dM/dq", "[dynamics][autodiff]") {
+  ON_BOTH_MACHINES();
   using AD = Eigen::AutoDiffScalar<Eigen::Vector4d>;
   for (const Eigen::Vector4d& q : test::random_joint_angles(20, 38)) {
     Vector4<AD> qa;
