@@ -225,7 +225,16 @@ TEST_CASE("MotionController::update does not allocate", "[motion_controller][mal
   const CylinderBlend move = scoop_move(m);
   const auto ref = local::make_function_reference(move);
   Plant plant(m, PlantOptions{}, m.joint_angles(move(0.0).q));
-  MotionController mc(m);  // default options: wall-clock budgets included
+  // Iteration budgets only, so that the same updates take the same paths on any machine; the
+  // MPC's wall-clock stop runs below, on a budget that every solve exceeds.
+  MotionControllerOptions options;
+  options.local.max_time = 0.0;
+  MotionController mc(m, options);
+  MotionControllerOptions timed_options = options;
+  timed_options.local.max_time = 1e-9;
+  timed_options.local.cold_start_max_time = 1e-9;
+  MotionController timed(m, timed_options);
+  timed.set_reference(ref);
   const double nan = std::numeric_limits<double>::quiet_NaN();
   const double dt = mc.options().dt;
   ControllerOutput out;
@@ -258,7 +267,24 @@ TEST_CASE("MotionController::update does not allocate", "[motion_controller][mal
     u_applied = plant.step(out.u, dt).actuator_force();
     t += dt;
   }
-  INFO("replans " << replans << ", invalid " << invalid << ", holding " << holding);
+  // The clock path: a cold start, then warm ones, each stopped by the 1 ns budget.
+  timed.reset(input(plant.time(), plant.measured_state(), u_applied));
+  long timed_allocations = 0;
+  int timed_stops = 0;
+  for (int k = 0; k < 200; ++k) {
+    const ControllerInput in = input(t, plant.measured_state(), u_applied);
+    test::AllocationScope scope;
+    (void)timed.update(in, out);
+    scope.stop();
+    timed_allocations += scope.allocations();
+    if (out.replanned && out.plan != nullptr && out.plan->status == solver::Status::max_time) ++timed_stops;
+    u_applied = plant.step(out.u, dt).actuator_force();
+    t += dt;
+  }
+  INFO("replans " << replans << ", invalid " << invalid << ", holding " << holding << ", allocations on the clock path "
+                  << timed_allocations << " in " << timed_stops << " solves stopped by the clock");
+  CHECK(timed_stops >= 5);  // the clock path did run (10 MPC calls)
+  CHECK(timed_allocations == 0);
   CHECK(allocations == 0);
   CHECK(replans >= 120);
   CHECK(invalid == 11);

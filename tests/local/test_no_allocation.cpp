@@ -104,8 +104,11 @@ TEST_CASE("LocalPlanner::plan() does not allocate", "[local][no_allocation]") {
   planner.reset();
   (void)planner.plan(0.5, x, load);
   // Cold, then warm, each stopped by the clock.
-  for (int i = 0; i < 5; ++i) (void)timed_planner.plan(0.02 * i, x, load);
+  int clock_stops = 0;
+  for (int i = 0; i < 5; ++i)
+    clock_stops += timed_planner.plan(0.02 * i, x, load).status == excaplan::solver::Status::max_time ? 1 : 0;
   count.stop();
+  CHECK(clock_stops == 5);  // the clock path did run
   INFO("plans: " << plans + 22 << ", heap calls: " << count.heap() << ", malloc/free calls: " << count.malloc_heap()
                   << ", Eigen malloc assertions: " << count.eigen());
   CHECK(count.heap() == 0);
