@@ -19,7 +19,6 @@
 #include "excaplan/env/terrain_curve.hpp"
 
 #include "excaplan/trajectory/bernstein.hpp"
-#include "excaplan/trajectory/global_reference.hpp"
 #include "excaplan/trajectory/global_trajectory.hpp"
 #include "excaplan/trajectory/waypoint_timing.hpp"
 
@@ -31,6 +30,7 @@
 
 #include "excaplan/solver/al_ddp.hpp"
 
+#include "excaplan/local/global_reference.hpp"
 #include "excaplan/local/local_planner.hpp"
 
 #include "excaplan/estimation/momentum_observer.hpp"

@@ -4,7 +4,7 @@
 #include "excaplan/env/excavation_volume.hpp"
 #include "excaplan/global/global_planner.hpp"
 #include "excaplan/io/scenario_json.hpp"
-#include "excaplan/trajectory/global_reference.hpp"
+#include "excaplan/local/global_reference.hpp"
 #include "support/model_fixtures.hpp"
 
 #include <catch2/catch.hpp>

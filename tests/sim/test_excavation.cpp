@@ -14,7 +14,7 @@
 #include <excaplan/io/scenario_json.hpp>
 #include <excaplan/sim/closed_loop.hpp>
 #include <excaplan/sim/excavation.hpp>
-#include <excaplan/trajectory/global_reference.hpp>
+#include <excaplan/local/global_reference.hpp>
 
 #include <catch2/catch.hpp>
 

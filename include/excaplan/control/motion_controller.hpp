@@ -58,7 +58,7 @@
 #include "excaplan/local/reference.hpp"
 #include "excaplan/model/model.hpp"
 #include "excaplan/solver/solve_status.hpp"
-#include "excaplan/trajectory/global_reference.hpp"
+#include "excaplan/local/global_reference.hpp"
 #include "excaplan/trajectory/global_trajectory.hpp"
 
 #include <memory>

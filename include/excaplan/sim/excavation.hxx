@@ -5,7 +5,7 @@
 #include "excaplan/sim/excavation.hpp"
 
 #include "excaplan/env/height_field.hpp"
-#include "excaplan/trajectory/global_reference.hpp"
+#include "excaplan/local/global_reference.hpp"
 
 #include <algorithm>
 #include <limits>

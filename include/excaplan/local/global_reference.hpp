@@ -1,8 +1,8 @@
 #pragma once
 /// @file global_reference.hpp
 /// @brief The stitched global trajectory as the local planner's reference (eq. (14)):
-///        an adapter implementing local::Reference, so the trajectory itself stays free of
-///        the local planner's headers.
+///        an adapter implementing local::Reference. It lives with the local planner, which
+///        depends on trajectory/, so that trajectory/ stays free of the local planner's headers.
 
 #include "excaplan/local/reference.hpp"
 #include "excaplan/trajectory/global_trajectory.hpp"
