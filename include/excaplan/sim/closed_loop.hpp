@@ -100,6 +100,9 @@ struct ClosedLoopStats {
   double flow_limited_time = 0.0;
   double tip_square_error_sum = 0.0;
   long tip_samples = 0;
+  /// Sums of |Delta_hat - Delta_o|^2 and |Delta_o|^2 after the observer's warm-up, with
+  /// Delta_o the disturbance less the pumps' cut (DisturbanceLog::pump), which the observer's
+  /// input, the measured actuator force, already contains.
   double observer_error_square_sum = 0.0, disturbance_square_sum = 0.0;
   double simulated_time = 0.0, wall_time = 0.0;
   int plant_failures = 0;
