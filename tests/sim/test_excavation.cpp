@@ -7,6 +7,7 @@
 // (LocalPlannerOptions::max_time = 0, which also drops the cold-start time budget) and the
 // global planner's NLPs have no time limit, so every result is the same on a loaded machine
 // or under the sanitizers. Solve times and the realtime factor are benchmarks, not tests.
+#include "sim/excavation_fixture.hpp"
 #include "support/model_fixtures.hpp"
 
 #include <excaplan/global/global_planner.hpp>
@@ -32,23 +33,6 @@ namespace {
 
 std::string scenario_file(const std::string& name) {
   return std::string(EXCAPLAN_SOURCE_DIR) + "/examples/scenarios/" + name + ".json";
-}
-
-/// The settings excaplan_sim derives from a scenario, made independent of the wall clock.
-ExcavationOptions deterministic_options(const io::Scenario& sc) {
-  ExcavationOptions o;
-  o.passes = 1;
-  o.pass_planning = false;  // the paper's single dig over the whole region
-  o.backend = nlp::Backend::ipopt;
-  o.loop.dt_plant = sc.sim.dt_plant;
-  o.loop.dt_mpc = sc.sim.dt_mpc;
-  o.loop.local.horizon = sc.sim.horizon;
-  o.loop.local.max_time = 0.0;  // iteration budgets only (cold starts included)
-  const double no_limit = std::numeric_limits<double>::infinity();
-  o.planner.dig.solver.max_time = no_limit;
-  o.planner.approach.solver.max_time = no_limit;
-  o.planner.carry.solver.max_time = no_limit;
-  return o;
 }
 
 bool finite(const ClosedLoopSample& s) {
@@ -107,7 +91,7 @@ TEST_CASE("excavation: one pass of each shipped scenario meets the issue's thres
   INFO(name);
   const io::Scenario sc = io::load_scenario(scenario_file(name));
   const Model model(sc.machine);
-  const ExcavationOptions options = deterministic_options(sc);
+  const ExcavationOptions options = test::deterministic_one_pass(sc);
   const ExcavationResult run = simulate_excavation(model, sc.task, options);
   INFO(to_string(run.status) << ": " << run.message);
   // Neither pass breaks a limit with the pump-limited plant (a run beyond one would end
@@ -180,7 +164,7 @@ TEST_CASE("excavation: log consistency, the logged d closes M_0 qddot + h_0 = J^
   // Deep, one pass: soil, friction, end stops and a payload of up to ~2 t all in d.
   const io::Scenario sc = io::load_scenario(scenario_file("deep"));
   const Model model(sc.machine);
-  ExcavationOptions options = deterministic_options(sc);
+  ExcavationOptions options = test::deterministic_one_pass(sc);
   options.loop.log_every = 1;  // consecutive rows are consecutive plant steps
   const ExcavationResult run = simulate_excavation(model, sc.task, options);
   REQUIRE((run.ok() || run.status == ExcavationStatus::limits_exceeded));
@@ -213,7 +197,7 @@ TEST_CASE("excavation: a buried rock and sensor noise during the dig break no li
           "[excavation][disturbance]") {
   const io::Scenario sc = io::load_scenario(scenario_file("shallow"));
   const Model model(sc.machine);
-  const ExcavationOptions base = deterministic_options(sc);
+  const ExcavationOptions base = test::deterministic_one_pass(sc);
   const global::GlobalPlanner planner(model, base.planner);
   const global::GlobalPlan plan = planner.plan(sc.task, nlp::Backend::ipopt);
   REQUIRE(plan.success());

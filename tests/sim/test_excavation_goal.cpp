@@ -5,6 +5,7 @@
 //
 // No wall clock: the global planner's NLPs have no time limit and the local planner runs on its
 // iteration budgets only.
+#include "sim/excavation_fixture.hpp"
 #include "support/model_fixtures.hpp"
 
 #include <excaplan/sim/excavation.hpp>
@@ -42,14 +43,8 @@ bool digging_pose_by_ik(const Model& m, double x, double z, double clearance) {
 
 /// The settings of a deterministic multi-pass run.
 ExcavationOptions deterministic(int passes) {
-  ExcavationOptions o;
-  o.passes = passes;
+  ExcavationOptions o = test::deterministic_excavation(passes);
   o.keep_log = false;
-  o.loop.local.max_time = 0.0;
-  const double no_limit = std::numeric_limits<double>::infinity();
-  o.planner.dig.solver.max_time = no_limit;
-  o.planner.approach.solver.max_time = no_limit;
-  o.planner.carry.solver.max_time = no_limit;
   return o;
 }
 

@@ -3,42 +3,26 @@
 // machine follows as closely as they allow, and the loop must not freeze: the observer is fed
 // the actuator force the cylinders realised, and the FL-PID asks no pump for more than it has.
 //
-// Deterministic: iteration budgets only, no NLP time limit (see test_excavation.cpp).
+// Deterministic: iteration budgets only, no NLP time limit (sim/excavation_fixture.hpp).
+#include "sim/excavation_fixture.hpp"
+
 #include <excaplan/io/scenario_json.hpp>
 #include <excaplan/sim/excavation.hpp>
 
 #include <catch2/catch.hpp>
 
 #include <algorithm>
-#include <limits>
 #include <string>
 
 using namespace excaplan;
-
-namespace {
-
-ExcavationOptions one_pass(const io::Scenario& sc) {
-  ExcavationOptions o;
-  o.passes = 1;
-  o.pass_planning = false;
-  o.backend = nlp::Backend::ipopt;
-  o.loop.dt_plant = sc.sim.dt_plant;
-  o.loop.dt_mpc = sc.sim.dt_mpc;
-  o.loop.local.horizon = sc.sim.horizon;
-  o.loop.local.max_time = 0.0;
-  const double no_limit = std::numeric_limits<double>::infinity();
-  o.planner.dig.solver.max_time = o.planner.approach.solver.max_time = o.planner.carry.solver.max_time = no_limit;
-  o.planner.approach.flow_limits = o.planner.carry.flow_limits = false;
-  return o;
-}
-
-}  // namespace
 
 TEST_CASE("a reference beyond the pump flows: the local plans keep every limit and the machine gets there",
           "[sim][flow]") {
   const io::Scenario sc = io::load_scenario(std::string(EXCAPLAN_SOURCE_DIR) + "/examples/scenarios/shallow.json");
   const Model model(sc.machine);
-  const ExcavationResult run = simulate_excavation(model, sc.task, one_pass(sc));
+  ExcavationOptions options = test::deterministic_one_pass(sc);
+  options.planner.approach.flow_limits = options.planner.carry.flow_limits = false;  // the paper's reference
+  const ExcavationResult run = simulate_excavation(model, sc.task, options);
   REQUIRE(run.passes.size() == 1);
   const PassResult& pass = run.passes.front();
   REQUIRE(pass.plan.success());
