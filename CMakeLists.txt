@@ -147,6 +147,23 @@ if(EXCAPLAN_INSTALL)
           DESTINATION ${EXCAPLAN_CMAKE_DIR})
 endif()
 
+# ---- API reference: the docs target (Doxygen) ---------------------------------------------------
+option(EXCAPLAN_BUILD_DOCS "Add the docs target: the Doxygen API reference" ${EXCAPLAN_TOP_LEVEL})
+if(EXCAPLAN_BUILD_DOCS)
+  find_package(Doxygen QUIET)
+  if(DOXYGEN_FOUND)
+    set(EXCAPLAN_DOCS_OUTPUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/docs)
+    configure_file(docs/Doxyfile.in ${CMAKE_CURRENT_BINARY_DIR}/Doxyfile @ONLY)
+    add_custom_target(docs
+      COMMAND Doxygen::doxygen ${CMAKE_CURRENT_BINARY_DIR}/Doxyfile
+      WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}
+      COMMENT "Doxygen: API reference in ${EXCAPLAN_DOCS_OUTPUT_DIR}/html"
+      VERBATIM)
+  else()
+    message(STATUS "excaplan: Doxygen not found (Debian: doxygen): the docs target is unavailable")
+  endif()
+endif()
+
 # Tests, benchmarks and examples are optional: a missing dependency skips them with a message.
 if(EXCAPLAN_BUILD_TESTS)
   find_package(Catch2 2 QUIET)

@@ -12,6 +12,7 @@ packages=(
   catch2
   libbenchmark-dev
   python3-matplotlib python3-numpy python3-pil
+  doxygen
 )
 
 missing=()

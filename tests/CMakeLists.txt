@@ -76,3 +76,10 @@ if(EXCAPLAN_INSTALL)
   # its chain first, so that it overlaps the rest of the suite instead of trailing it.
   set_tests_properties(package/install package/configure package/build PROPERTIES COST 10000)
 endif()
+
+# ---- API reference: the docs target must run without a single Doxygen warning ------------------
+# (docs/Doxyfile.in sets WARN_AS_ERROR=FAIL_ON_WARNINGS; the regular expression is a second net.)
+if(TARGET docs)
+  add_test(NAME docs/doxygen COMMAND ${CMAKE_COMMAND} --build ${PROJECT_BINARY_DIR} --target docs)
+  set_tests_properties(docs/doxygen PROPERTIES LABELS docs FAIL_REGULAR_EXPRESSION ": (warning|error): ")
+endif()
