@@ -101,7 +101,13 @@ if(EXCAPLAN_BUILD_COMPILED)
   add_library(excaplan_compiled STATIC ${_compiled_sources})
   add_library(excaplan::compiled ALIAS excaplan_compiled)
   target_compile_definitions(excaplan_compiled PUBLIC EXCAPLAN_COMPILED)
-  target_link_libraries(excaplan_compiled PUBLIC excaplan PRIVATE $<BUILD_INTERFACE:excaplan_project_flags>)
+  target_link_libraries(excaplan_compiled PUBLIC excaplan)
+  # The project's flags as compile options, not as a link to excaplan_project_flags: a static
+  # library passes even its private links on to its users, and the build tree's export (below)
+  # would then need that internal target exported too. Its link options (the sanitizers) concern
+  # the programs only, and those link excaplan_project_flags themselves.
+  target_compile_options(excaplan_compiled PRIVATE
+    $<TARGET_PROPERTY:excaplan_project_flags,INTERFACE_COMPILE_OPTIONS>)
   foreach(component IN LISTS EXCAPLAN_COMPONENTS)
     target_link_libraries(excaplan_compiled PUBLIC excaplan_${component})
   endforeach()
