@@ -131,6 +131,11 @@ else()
 endif()
 
 # ---- install -----------------------------------------------------------------------------------
+# One export set per part: excaplanTargets (core) and excaplan_<component>Targets, so that the
+# package config loads only the components a consumer asks for. The version file serves the
+# install tree and the build tree (below) alike.
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/excaplanConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
 if(EXCAPLAN_INSTALL)
   set(EXCAPLAN_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/excaplan/cmake)
   install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
@@ -143,15 +148,35 @@ if(EXCAPLAN_INSTALL)
     install(EXPORT excaplan_${component}Targets NAMESPACE excaplan::
             DESTINATION ${EXCAPLAN_CMAKE_DIR})
   endforeach()
+  # The installed config is generated apart from the build tree's (below), which has the same name.
+  set(EXCAPLAN_DATA_DIR ${CMAKE_INSTALL_DATADIR}/excaplan)
   configure_package_config_file(cmake/excaplanConfig.cmake.in
-    ${CMAKE_CURRENT_BINARY_DIR}/excaplanConfig.cmake
-    INSTALL_DESTINATION ${EXCAPLAN_CMAKE_DIR})
-  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/excaplanConfigVersion.cmake
-    COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
-  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/excaplanConfig.cmake
+    ${CMAKE_CURRENT_BINARY_DIR}/cmake/install/excaplanConfig.cmake
+    INSTALL_DESTINATION ${EXCAPLAN_CMAKE_DIR}
+    PATH_VARS EXCAPLAN_DATA_DIR)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/cmake/install/excaplanConfig.cmake
                 ${CMAKE_CURRENT_BINARY_DIR}/excaplanConfigVersion.cmake
           DESTINATION ${EXCAPLAN_CMAKE_DIR})
 endif()
+
+# ---- build tree as a package: cmake -Dexcaplan_DIR=<this build directory> ---------------------
+# The same target files as the install tree, written into the build directory, next to a config
+# whose data directory is the source tree's data/. export(TARGETS) rather than export(EXPORT): an
+# export set exists only where install(TARGETS ... EXPORT) made one, i.e. with EXCAPLAN_INSTALL
+# ON, and creating one just to export it would add install rules to a parent project that did
+# not ask for them. export(TARGETS) needs no install rules, so one code path serves both cases,
+# and its per-part files and names are those of the install block above.
+export(TARGETS excaplan NAMESPACE excaplan:: FILE ${CMAKE_CURRENT_BINARY_DIR}/excaplanTargets.cmake)
+foreach(component IN LISTS EXCAPLAN_COMPONENTS)
+  export(TARGETS excaplan_${component} NAMESPACE excaplan::
+         FILE ${CMAKE_CURRENT_BINARY_DIR}/excaplan_${component}Targets.cmake)
+endforeach()
+set(EXCAPLAN_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
+configure_package_config_file(cmake/excaplanConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/excaplanConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_CURRENT_BINARY_DIR}
+  INSTALL_PREFIX ${CMAKE_CURRENT_BINARY_DIR}
+  PATH_VARS EXCAPLAN_DATA_DIR)
 
 # ---- API reference: the docs target (Doxygen) ---------------------------------------------------
 option(EXCAPLAN_BUILD_DOCS "Add the docs target: the Doxygen API reference" ${EXCAPLAN_TOP_LEVEL})

@@ -77,6 +77,26 @@ if(EXCAPLAN_INSTALL)
   set_tests_properties(package/install package/configure package/build PROPERTIES COST 10000)
 endif()
 
+# ---- build-tree test: a consumer configured against this build directory (excaplan_DIR) -------
+# The build directory is a package too (CMakeLists.txt exports it, with or without
+# EXCAPLAN_INSTALL). Only the consumer of excaplan::compiled is built: the header-only one is
+# the package test's, and it takes minutes.
+if(TARGET excaplan_compiled)
+  set(_bt_consumer ${CMAKE_CURRENT_BINARY_DIR}/build_tree_consumer)
+  add_test(NAME build_tree/configure
+    COMMAND ${CMAKE_COMMAND} -S ${CMAKE_CURRENT_SOURCE_DIR}/package_test -B ${_bt_consumer}
+            -G ${CMAKE_GENERATOR} -Dexcaplan_DIR=${PROJECT_BINARY_DIR} -DCMAKE_BUILD_TYPE=Release
+            "-DCMAKE_CXX_FLAGS_RELEASE=-O1 -DNDEBUG" -DEXCAPLAN_CONSUMER_COMPILED_ONLY=ON)
+  add_test(NAME build_tree/build COMMAND ${CMAKE_COMMAND} --build ${_bt_consumer})
+  add_test(NAME build_tree/run
+    COMMAND ${_bt_consumer}/package_consumer_compiled ${PROJECT_SOURCE_DIR}/examples/scenarios/shallow.json)
+  set_tests_properties(build_tree/configure PROPERTIES FIXTURES_SETUP excaplan_build_tree_configured)
+  set_tests_properties(build_tree/build PROPERTIES
+    FIXTURES_REQUIRED excaplan_build_tree_configured FIXTURES_SETUP excaplan_build_tree_built)
+  set_tests_properties(build_tree/run PROPERTIES FIXTURES_REQUIRED excaplan_build_tree_built)
+  set_tests_properties(build_tree/configure build_tree/build build_tree/run PROPERTIES LABELS package)
+endif()
+
 # ---- API reference: the docs target must run without a single Doxygen warning ------------------
 # (docs/Doxyfile.in sets WARN_AS_ERROR=FAIL_ON_WARNINGS; the regular expression is a second net.)
 if(TARGET docs)
