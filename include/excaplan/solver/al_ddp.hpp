@@ -195,20 +195,11 @@ class AlDdp {
     curvature_ = cs_;
     predicted_ = cs_;
     mu_.assign(n, Vc::Constant(options_.initial_penalty));
-    lx_.assign(n, Vx::Zero());
-    lu_.assign(n, Vu::Zero());
-    lxx_.assign(n, Mxx::Zero());
-    luu_.assign(n, Muu::Zero());
-    lux_.assign(n, Mux::Zero());
+    stages_.assign(n, StageDerivatives{});
     if constexpr (!lti) {
       As_.assign(n, Mxx::Zero());
       Bs_.assign(n, Mxu::Zero());
     }
-    jac_x_.assign(n, Mcx::Zero());
-    jac_u_.assign(n, Mcu::Zero());
-    jac_at_x_.assign(n, Vx::Zero());
-    jac_at_u_.assign(n, Vu::Zero());
-    jac_valid_.assign(n, 0);
     cN_.setZero();
     cN_trial_.setZero();
     cN_best_.setZero();
@@ -292,7 +283,9 @@ class AlDdp {
   void reset_penalties() noexcept;
   /// @brief Forgets the constraint Jacobians kept by the inexact-Jacobian mode
   ///        (AlDdpOptions::jacobian_reuse_tolerance): the next backward pass evaluates all.
-  void invalidate_jacobians() noexcept { std::fill(jac_valid_.begin(), jac_valid_.end(), 0); }
+  void invalidate_jacobians() noexcept {
+    for (auto& stage : stages_) stage.jac_valid = false;
+  }
 
   // ---- solve -------------------------------------------------------------------------------------
 
@@ -344,6 +337,23 @@ class AlDdp {
  private:
   using Clock = std::chrono::steady_clock;
 
+  /// What the backward pass evaluates at stage k, kept for the line-search model and the
+  /// inexact-Jacobian mode (ALTRO's knot-point data, for the derivatives). The policy,
+  /// multipliers and penalties stay in trajectories of their own, which the rollouts stream
+  /// through (docs/design.md, AL-DDP solver).
+  struct StageDerivatives {
+    Vx lx = Vx::Zero();  // cost gradient and Hessian
+    Vu lu = Vu::Zero();
+    Mxx lxx = Mxx::Zero();
+    Muu luu = Muu::Zero();
+    Mux lux = Mux::Zero();
+    Mcx jac_x = Mcx::Zero();  // constraint Jacobians
+    Mcu jac_u = Mcu::Zero();
+    Vx jac_at_x = Vx::Zero();  // where they were evaluated (inexact-Jacobian mode)
+    Vu jac_at_u = Vu::Zero();
+    bool jac_valid = false;
+  };
+
   /// Bookkeeping of the multiplier updates of one solve.
   struct Outer {
     int count = 0;  // multiplier updates
@@ -394,7 +404,7 @@ class AlDdp {
   /// of the best iterate, so that a violation fixed by x0 does not stall the rest.
   void find_fixed_constraints() noexcept;
 
-  /// Constraint Jacobians of stage k at the current point into jac_x_[k], jac_u_[k] (evaluated,
+  /// Constraint Jacobians of stage k at the current point into stages_[k].jac_x, stages_[k].jac_u (evaluated,
   /// or kept from a nearby point in the inexact-Jacobian mode); then the optional curvature
   /// with weights w at the point the Jacobian belongs to.
   void stage_jacobians(int k, const Vx& x, const Vu& u) noexcept;
@@ -419,8 +429,8 @@ class AlDdp {
   /// the trial value at 1. Returns the merit's slope at 0 (exact for LTI dynamics).
   double fit_model() noexcept;
 
-
-
+  /// Whether the step in the trial buffers moved a constraint across its kink (active to
+  /// inactive or back): a full step that did not solved the inner problem of a QP exactly.
   bool activity_changed() const noexcept;
 
   /// After a step cut short by the model: marks the constraints that the full step would have
@@ -488,24 +498,16 @@ class AlDdp {
   std::array<bool, static_cast<std::size_t>(nc)> fixed0_{};
 
   // ---- derivatives of the last backward pass (line-search model, inexact-Jacobian mode)
-  Trajectory<Vx> lx_;
-  Trajectory<Vu> lu_;
-  Trajectory<Mxx> lxx_, As_;  // As_, Bs_: dynamics Jacobians of problems that are not LTI
-  Trajectory<Muu> luu_;
-  Trajectory<Mux> lux_;
+  Trajectory<StageDerivatives> stages_;
+  Trajectory<Mxx> As_;  // As_, Bs_: dynamics Jacobians of problems that are not LTI
   Trajectory<Mxu> Bs_;
   Vx lxN_;
   Mxx lxxN_;
-  bool derivatives_current_ = false;  // lx_ .. jac_u_ belong to the current trajectory
+  bool derivatives_current_ = false;  // stages_ belong to the current trajectory
   // Set by a multiplier update, cleared by a step: the next backward pass checks stationarity
   // with the gradient before the update, and residual_check_ is the residual before it.
   bool just_updated_ = false;
   double residual_check_ = 0.0, check_decrease_ = 0.0, check_feedforward_ = 0.0;
-  Trajectory<Mcx> jac_x_;
-  Trajectory<Mcu> jac_u_;
-  Trajectory<Vx> jac_at_x_;  // point of the stored Jacobian (inexact-Jacobian mode)
-  Trajectory<Vu> jac_at_u_;
-  std::vector<char> jac_valid_;
   Mctx cNx_;
   long jacobian_evaluations_ = 0, jacobian_reuses_ = 0;
 
