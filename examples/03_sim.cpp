@@ -131,7 +131,8 @@ int main(int argc, char** argv) {
   if (passes < 0) passes = scenario.passes;
 
   // The planners' nominal model and the plant share the machine's geometry and inertia; only
-  // the plant knows friction, soil and payload.
+  // the plant knows friction, soil and payload: the Model is built from the machine alone, the
+  // friction and soil go to the plant's options.
   std::unique_ptr<Model> model_storage;
   try {
     model_storage = std::make_unique<Model>(scenario.machine);
@@ -140,6 +141,7 @@ int main(int argc, char** argv) {
   }
   const Model& model = *model_storage;
   ExcavationOptions options;
+  options.plant.parameters = scenario.plant_parameters;
   options.passes = passes;
   options.backend = backend;
   if (ideal_plant) options.plant.friction = options.plant.soil = options.plant.payload = false;

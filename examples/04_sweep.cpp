@@ -161,7 +161,7 @@ std::vector<std::string> parse_csv_line(const std::string& line) {
 
 Row parameter_row(const GeneratedScenario& g) {
   const Terrain& t = g.task.terrain;
-  const Soil& s = g.machine.soil;
+  const Soil& s = g.plant_parameters.soil;
   const Polynomial surface(g.surface_coefficients);
   Row r;
   r["index"] = std::to_string(g.index);
@@ -187,7 +187,7 @@ Row parameter_row(const GeneratedScenario& g) {
 
 /// The scenario file (docs/design.md, Scenario files) of a generated scenario; excaplan_sim --scenario replays it.
 io::Json scenario_json(const GeneratedScenario& g, int passes) {
-  const Soil& s = g.machine.soil;
+  const Soil& s = g.plant_parameters.soil;
   io::Json j;
   j["name"] = g.name;
   j["description"] = g.description;
@@ -269,6 +269,7 @@ int run_worker(const std::string& scenario_path, const std::string& result_path,
     const io::Scenario scenario = io::load_scenario(scenario_path);
     const Model model(scenario.machine);
     ExcavationOptions options;
+    options.plant.parameters = scenario.plant_parameters;  // the drawn soil
     options.passes = w.passes;
     options.backend = nlp::parse_backend(w.backend);
     options.loop.dt_plant = scenario.sim.dt_plant;

@@ -14,7 +14,7 @@ using excaplan::test::default_model;
 
 namespace {
 const CylinderFriction& friction() {
-  static const CylinderFriction f(default_model().parameters().friction);
+  static const CylinderFriction f(Friction{});  // the default plant's (PlantParameters{}.friction)
   return f;
 }
 }  // namespace
@@ -37,7 +37,7 @@ TEST_CASE("friction opposes the motion on every actuator", "[friction]") {
 
 TEST_CASE("Stribeck effect: break-away near F_s below v_s, a drop on the scale of v_s, then viscous", "[friction]") {
   const CylinderFriction& f = friction();
-  const Friction& p = default_model().parameters().friction;
+  const Friction& p = friction().parameters();
   for (int j = 0; j < 4; ++j) {
     const double vs = p.stribeck_velocity(j);
     // Scan (0, 4 v_s]: the peak lies below v_s and reaches most of F_s.
@@ -72,7 +72,7 @@ TEST_CASE("Stribeck effect: break-away near F_s below v_s, a drop on the scale o
 
 TEST_CASE("friction is odd and continuous through zero velocity", "[friction]") {
   const CylinderFriction& f = friction();
-  const Friction& p = default_model().parameters().friction;
+  const Friction& p = friction().parameters();
   for (int j = 0; j < 4; ++j) {
     CHECK(f.magnitude(j, 0.0, 3e5) == 0.0);
     for (double v : {1e-9, 1e-6, 1e-4, 0.05}) CHECK(f.magnitude(j, -v, 1e5) == Approx(-f.magnitude(j, v, 1e5)));
@@ -87,7 +87,7 @@ TEST_CASE("friction is odd and continuous through zero velocity", "[friction]") 
 
 TEST_CASE("at high speed the slope is the viscous coefficient and the load term adds mu_L |F|", "[friction]") {
   const CylinderFriction& f = friction();
-  const Friction& p = default_model().parameters().friction;
+  const Friction& p = friction().parameters();
   for (int j = 0; j < 4; ++j) {
     for (double v : {0.2, 0.5, -0.4}) {
       CHECK(test::derivative([&](double x) { return f.magnitude(j, x, 2e5); }, v)(0) ==
@@ -130,6 +130,9 @@ TEST_CASE("friction rejects bad parameters at set-up", "[friction]") {
   CylinderFriction::Options o;
   o.sign_smoothing(2) = 0.0;
   CHECK_THROWS_AS(CylinderFriction(Friction{}, o), excaplan::invalid_argument);
+  CHECK_THROWS_WITH(validate(p), Catch::Contains("friction.stribeck_velocity"));
+  CHECK_THROWS_WITH(validate(q), Catch::Contains("friction.coulomb"));
+  CHECK_NOTHROW(validate(Friction{}));
 }
 
 TEST_CASE("slope_bound bounds the slope of the law at every speed at or above v_low", "[friction]") {

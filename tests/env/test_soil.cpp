@@ -16,7 +16,7 @@ using excaplan::test::default_model;
 namespace {
 
 const SoilModel& soil() {
-  static const SoilModel s(default_model().parameters());
+  static const SoilModel s(Soil{}, default_model().parameters());
   return s;
 }
 
@@ -68,10 +68,10 @@ TEST_CASE("the resistance grows with depth, quadratically for deep cuts", "[soil
   CHECK(r2 < 4.0);
   CHECK(r2 > r1);
   // Cohesionless soil without adhesion: beta* does not depend on d, so P ∝ d² exactly.
-  MachineParameters m = default_model().parameters();
-  m.soil.cohesion = 0.0;
-  m.soil.adhesion = 0.0;
-  const SoilModel sand(m);
+  Soil loose;
+  loose.cohesion = 0.0;
+  loose.adhesion = 0.0;
+  const SoilModel sand(loose, default_model().parameters());
   for (double d : {0.2, 0.7, 1.4})
     CHECK(sand.resistance(2.0 * d, rho, 0.0).resistance / sand.resistance(d, rho, 0.0).resistance ==
           Approx(4.0).epsilon(1e-9));
@@ -106,7 +106,7 @@ TEST_CASE("the failure angle minimises P (checked against a dense scan)", "[soil
 }
 
 TEST_CASE("McKyes factors: the closed forms agree with the wedge force balance", "[soil]") {
-  const Soil& p = default_model().parameters().soil;
+  const Soil& p = soil().soil();
   const double phi = p.friction_angle, delta = p.tool_friction_angle;
   for (double rho : {0.3, 0.8, 1.2}) {
     for (double beta : {0.3, 0.6, 0.9}) {
@@ -147,7 +147,7 @@ TEST_CASE("the soil force acts at delta to the blade normal: a hand-computed cas
                          std::sin(rho + delta + b + phi);
     P = std::min(P, value);
   }
-  REQUIRE(mp.soil.cohesion == c);
+  REQUIRE(s.soil().cohesion == c);
   REQUIRE(mp.geometry.bucket_width == w);
   // On the bucket: F = P (sin(rho + delta), −cos(rho + delta)): resists the pull toward the
   // cabin (+x) and pushes the bucket down.
@@ -222,9 +222,9 @@ TEST_CASE("the soil in the bucket adds a surcharge", "[soil]") {
   const Geometry& g = default_model().geometry();
   CHECK(full.surcharge == Approx(1800.0 * 9.81 * 1.0 / (g.bucket_length * g.bucket_width)));
   CHECK(full.resistance > empty.resistance);
-  MachineParameters m = default_model().parameters();
-  m.soil.surcharge_from_bucket_fill = false;
-  const SoilModel no_surcharge(m);
+  Soil no_fill;
+  no_fill.surcharge_from_bucket_fill = false;
+  const SoilModel no_surcharge(no_fill, default_model().parameters());
   CHECK(no_surcharge.evaluate(q, qd, ground, 1.0).resistance == Approx(empty.resistance));
 }
 
@@ -299,14 +299,20 @@ TEST_CASE("joint-space soil force equals J_E^T F by virtual work", "[soil]") {
 }
 
 TEST_CASE("soil set-up rejects bad data", "[soil]") {
-  MachineParameters m = default_model().parameters();
-  m.soil.density = -1.0;
-  CHECK_THROWS_AS(SoilModel(m), excaplan::invalid_argument);
+  const MachineParameters& m = default_model().parameters();
+  Soil bad;
+  bad.density = -1.0;
+  CHECK_THROWS_AS(SoilModel(bad, m), excaplan::invalid_argument);
+  CHECK_THROWS_WITH(validate(bad), Catch::Contains("soil.density"));
   SoilModel::Options o;
   o.scan_points = 2;
-  CHECK_THROWS_AS(SoilModel(default_model().parameters(), o), excaplan::invalid_argument);
-  MachineParameters w = default_model().parameters();
-  w.soil.friction_angle = 1.4;
-  w.soil.tool_friction_angle = 1.4;
-  CHECK_THROWS_AS(SoilModel(w), excaplan::invalid_argument);
+  CHECK_THROWS_AS(SoilModel(Soil{}, m, o), excaplan::invalid_argument);
+  Soil wide;
+  wide.friction_angle = 1.4;
+  wide.tool_friction_angle = 1.4;
+  CHECK_THROWS_AS(SoilModel(wide, m), excaplan::invalid_argument);
+  Soil steep;
+  steep.friction_angle = 1.5;
+  CHECK_THROWS_WITH(validate(steep), Catch::Contains("soil.friction_angle"));
+  CHECK_NOTHROW(validate(Soil{}));
 }

@@ -28,7 +28,7 @@ TEST_CASE("the C++ default machine equals data/hx300l_class.json number for numb
   CHECK(a == b);
   CHECK(from_file.inertia.upper.inertia_about_com(2) == 40600.0);
   CHECK(from_file.limits.pump_area_retract(1, 2) == 0.0106029);
-  CHECK(from_file.friction.static_force(3) == 2200.0);
+  CHECK(io::plant_parameters_from_json(default_json()).friction.static_force(3) == 2200.0);
 }
 
 TEST_CASE("machine JSON round trip through a file", "[io][parameters]") {

@@ -76,11 +76,15 @@ TEST_CASE("scenario: overrides of soil and friction", "[scenario]") {
   j["soil"] = {{"cohesion", 20000.0}, {"surcharge_from_bucket_fill", false}};
   j["friction"] = {{"viscous", {1.0, 2.0, 3.0, 4.0}}};
   const io::Scenario s = io::scenario_from_json(j, "x.json");
-  CHECK(s.machine.soil.cohesion == 20000.0);
-  CHECK_FALSE(s.machine.soil.surcharge_from_bucket_fill);
-  CHECK(s.machine.soil.density == hx300l_class().soil.density);
-  CHECK(s.machine.friction.viscous == Eigen::Vector4d(1, 2, 3, 4));
+  const PlantParameters& p = s.plant_parameters;
+  CHECK(p.soil.cohesion == 20000.0);
+  CHECK_FALSE(p.soil.surcharge_from_bucket_fill);
+  CHECK(p.soil.density == Soil{}.density);
+  CHECK(p.friction.viscous == Eigen::Vector4d(1, 2, 3, 4));
+  CHECK(p.friction.coulomb == Friction{}.coulomb);
   CHECK(s.name == "shallow");
+  // The machine is the built-in one, untouched by the overrides.
+  CHECK(io::machine_to_json(s.machine) == io::machine_to_json(hx300l_class()));
 }
 
 TEST_CASE("scenario: errors name the key and the problem", "[scenario][errors]") {

@@ -23,10 +23,12 @@ inline ExcavationOptions deterministic_excavation(int passes) {
   return o;
 }
 
-/// One pass of the paper's single dig over the whole region, with the scenario's step sizes and
-/// horizon, as excaplan_sim runs it, made independent of the wall clock.
+/// One pass of the paper's single dig over the whole region, with the scenario's step sizes,
+/// horizon and plant data (friction and soil), as excaplan_sim runs it, made independent of the
+/// wall clock.
 inline ExcavationOptions deterministic_one_pass(const io::Scenario& sc) {
   ExcavationOptions o = deterministic_excavation(1);
+  o.plant.parameters = sc.plant_parameters;
   o.pass_planning = false;
   o.backend = nlp::Backend::ipopt;
   o.loop.dt_plant = sc.sim.dt_plant;

@@ -41,8 +41,7 @@ Eigen::Vector4d hold_velocity(const Plant& p, const Eigen::Vector4d& q, const Ei
 /// The FEE resistance by a dense scan of the wedge force balance
 ///   P sin(rho + delta + beta + phi) = (W + Q) sin(beta + phi) + C cos phi − C_a cos(rho + beta + phi)
 /// (McKyes), written out here rather than taken from SoilModel.
-double fee_by_scan(const MachineParameters& mp, double d, double rho, double q) {
-  const Soil& s = mp.soil;
+double fee_by_scan(const MachineParameters& mp, const Soil& s, double d, double rho, double q) {
   const double w = mp.geometry.bucket_width, g = mp.gravity;
   const double phi = s.friction_angle, delta = s.tool_friction_angle;
   double best = 1e300;
@@ -59,7 +58,7 @@ double fee_by_scan(const MachineParameters& mp, double d, double rho, double q) 
   return best;
 }
 
-/// The friction law of the machine data, written out: F_f(v) on cylinder j.
+/// The friction law of the plant's data, written out: F_f(v) on cylinder j.
 double friction_law(const Friction& f, int j, double v, double u, double eps) {
   return std::tanh(v / eps) * (f.coulomb(j) + (f.static_force(j) - f.coulomb(j)) * std::exp(-std::pow(v / f.stribeck_velocity(j), 2)) +
                                f.load_coefficient * std::abs(u)) +
@@ -122,8 +121,8 @@ TEST_CASE("at 1 m depth and 0.1 m/s the simulated soil force is the FEE's, withi
     REQUIRE(depth == Approx(1.0).margin(0.01));
     REQUIRE(v.norm() == Approx(0.1).epsilon(0.01));
     // The equation: P at delta to the blade normal, (sin(rho + delta), −cos(rho + delta)).
-    const double P = fee_by_scan(mp, depth, rho, 0.0);
-    const double a = rho + mp.soil.tool_friction_angle;
+    const double P = fee_by_scan(mp, o.parameters.soil, depth, rho, 0.0);
+    const double a = rho + o.parameters.soil.tool_friction_angle;
     const Eigen::Vector2d F(P * std::sin(a), -P * std::cos(a));
     // The soil force the motion shows: Delta = J_xz^T F_soil, solved for F on the pitch joints.
     const Eigen::Matrix<double, 2, 3> Jxz = tip_jacobian(m.geometry(), q).topRows<2>().rightCols<3>();
@@ -143,9 +142,9 @@ TEST_CASE("at 1 m depth and 0.1 m/s the simulated soil force is the FEE's, withi
 
 TEST_CASE("above its smoothing velocity the simulated friction is its formula, within 1 %", "[plant][friction]") {
   const Model& m = default_model();
-  const Friction& fp = m.parameters().friction;
   const double eps = CylinderFriction::Options{}.sign_smoothing(3);
   PlantOptions o;
+  const Friction& fp = o.parameters.friction;
   o.soil = o.payload = o.terrain_cut = false;
   // Bucket cylinder alone, tip in the air, at speeds from just above eps to 0.3 m/s.
   const Eigen::Vector4d q0 = test::pose_at(m, 7.0, 1.5, 1.8);

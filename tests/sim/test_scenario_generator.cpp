@@ -21,7 +21,8 @@ bool same(const GeneratedScenario& a, const GeneratedScenario& b) {
          a.task.terrain.x_min == b.task.terrain.x_min && a.task.terrain.x_max == b.task.terrain.x_max &&
          a.task.start_q_theta == b.task.start_q_theta && a.task.dump_tip == b.task.dump_tip &&
          a.task.swing_dig == b.task.swing_dig && a.task.dump_swing == b.task.dump_swing &&
-         a.machine.soil.cohesion == b.machine.soil.cohesion && a.machine.soil.density == b.machine.soil.density &&
+         a.plant_parameters.soil.cohesion == b.plant_parameters.soil.cohesion &&
+         a.plant_parameters.soil.density == b.plant_parameters.soil.density &&
          a.description == b.description;
 }
 
@@ -72,6 +73,7 @@ TEST_CASE("generated scenarios are valid, in range and distinct", "[scenario_gen
     const Terrain& t = g.task.terrain;
     REQUIRE_NOTHROW(t.check());
     REQUIRE_NOTHROW(validate(g.machine));
+    REQUIRE_NOTHROW(validate(g.plant_parameters));
     descriptions.insert(g.description);
     surfaces.insert(g.surface_shape);
     targets.insert(g.target_shape);
@@ -107,7 +109,7 @@ TEST_CASE("generated scenarios are valid, in range and distinct", "[scenario_gen
     }
 
     // Soil inside the hardness line's ranges.
-    const Soil& s = g.machine.soil;
+    const Soil& s = g.plant_parameters.soil;
     CHECK(g.hardness >= o.hardness_min);
     CHECK(g.hardness <= o.hardness_max);
     CHECK(s.density >= 1500.0 + 550.0 * o.hardness_min - 50.0);

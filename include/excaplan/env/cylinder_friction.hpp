@@ -20,12 +20,28 @@
 /// (slope_bound()) rather than widening eps, so this law holds as written at every speed.
 
 #include "excaplan/common.hpp"
-#include "excaplan/model/machine_parameters.hpp"
 
 #include <algorithm>
 #include <cmath>
 
 namespace excaplan {
+
+/// @brief The data of the friction law, per actuator [swing, boom, arm, bucket]: plant truth
+///        (PlantParameters, sim/plant_parameters.hpp; the "friction" section of a machine file).
+///        The defaults are the `hx300l_class` machine's (data/hx300l_class.json).
+struct Friction {
+  Eigen::Vector4d coulomb{3000.0, 2000.0, 2000.0, 1500.0};        ///< F_c, N (swing N·m)
+  Eigen::Vector4d static_force{4000.0, 3000.0, 3000.0, 2200.0};   ///< F_s, N (swing N·m); JSON key `static`
+  Eigen::Vector4d stribeck_velocity{0.02, 0.01, 0.01, 0.01};      ///< v_s, m/s (swing rad/s)
+  double stribeck_exponent = 2.0;                                 ///< n
+  Eigen::Vector4d viscous{10000.0, 8000.0, 6000.0, 5000.0};       ///< sigma_2, N/(m/s) (swing N·m/(rad/s))
+  double load_coefficient = 0.02;                                 ///< mu_L
+};
+
+/// @brief Checks a friction data set: every number finite, F_c, F_s, sigma_2 and mu_L
+///        non-negative, v_s and n positive.
+/// @throws excaplan::invalid_argument naming the first offending key ("friction.coulomb", …).
+void validate(const Friction& f);
 
 /// @brief Settings of CylinderFriction.
 struct CylinderFrictionOptions {

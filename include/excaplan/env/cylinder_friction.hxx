@@ -5,8 +5,25 @@
 #include "excaplan/env/cylinder_friction.hpp"
 
 #include <cmath>
+#include <string>
 
 namespace excaplan {
+
+EXCAPLAN_INLINE void validate(const Friction& f) {
+  const auto require = [](bool ok, const char* key, const char* what) {
+    if (!ok) detail::raise(std::string("plant parameter '") + key + "' " + what);
+  };
+  const auto non_negative = [](double v) { return std::isfinite(v) && v >= 0.0; };
+  const auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  for (int i = 0; i < 4; ++i) {
+    require(non_negative(f.coulomb(i)), "friction.coulomb", "must be finite and non-negative");
+    require(non_negative(f.static_force(i)), "friction.static", "must be finite and non-negative");
+    require(positive(f.stribeck_velocity(i)), "friction.stribeck_velocity", "must be finite and positive");
+    require(non_negative(f.viscous(i)), "friction.viscous", "must be finite and non-negative");
+  }
+  require(positive(f.stribeck_exponent), "friction.stribeck_exponent", "must be finite and positive");
+  require(non_negative(f.load_coefficient), "friction.load_coefficient", "must be finite and non-negative");
+}
 
 EXCAPLAN_INLINE CylinderFriction::CylinderFriction() : CylinderFriction(Friction{}) {}
 

@@ -77,6 +77,24 @@
 
 namespace excaplan {
 
+/// @brief Soil data of the FEE: plant truth (PlantParameters, sim/plant_parameters.hpp; the
+///        "soil" section of a machine file, which a scenario file may override). The defaults
+///        are the `hx300l_class` machine file's (data/hx300l_class.json).
+struct Soil {
+  double density = 1800.0;             ///< rho_soil, kg/m³ (gamma = rho_soil g)
+  double cohesion = 15000.0;           ///< c, Pa
+  double friction_angle = 0.5236;      ///< phi, rad
+  double tool_friction_angle = 0.3491; ///< delta, rad
+  double adhesion = 5000.0;            ///< c_a, Pa
+  /// The surcharge q is the weight of the soil in the bucket over its chord × width; else 0.
+  bool surcharge_from_bucket_fill = true;
+};
+
+/// @brief Checks a soil: every number finite, the density positive, cohesion and adhesion
+///        non-negative, both friction angles in [0, 1.5) rad.
+/// @throws excaplan::invalid_argument naming the first offending key ("soil.density", …).
+void validate(const Soil& s);
+
 /// @brief Settings of SoilModel.
 struct SoilModelOptions {
   /// v_m: the loading speed at which the FEE force is fully mobilised, m/s (file comment).
@@ -140,12 +158,12 @@ class SoilModel {
  public:
   using Options = SoilModelOptions;
 
-  /// @brief Soil of the default machine.
+  /// @brief The default soil (Soil{}) on the default machine's bucket.
   SoilModel();
 
-  /// @brief Soil, bucket geometry and gravity of a machine.
+  /// @brief A soil acting on the bucket of a machine (its geometry and gravity).
   /// @throws excaplan::invalid_argument for bad soil data or options.
-  explicit SoilModel(const MachineParameters& m, const Options& options = Options{});
+  SoilModel(const Soil& soil, const MachineParameters& machine, const Options& options = Options{});
 
   /// @brief The McKyes factors at rake rho and failure angle beta (no clamping; the caller keeps
   ///        the wedge closed).

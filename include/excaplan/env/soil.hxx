@@ -6,13 +6,26 @@
 
 #include <algorithm>
 #include <cmath>
+#include <string>
 
 namespace excaplan {
 
-EXCAPLAN_INLINE SoilModel::SoilModel() : SoilModel(hx300l_class()) {}
+EXCAPLAN_INLINE void validate(const Soil& s) {
+  const auto require = [](bool ok, const char* key, const char* what) {
+    if (!ok) detail::raise(std::string("plant parameter '") + key + "' " + what);
+  };
+  const auto angle = [](double a) { return std::isfinite(a) && a >= 0.0 && a < 1.5; };
+  require(std::isfinite(s.density) && s.density > 0.0, "soil.density", "must be finite and positive");
+  require(std::isfinite(s.cohesion) && s.cohesion >= 0.0, "soil.cohesion", "must be finite and non-negative");
+  require(angle(s.friction_angle), "soil.friction_angle", "must lie in [0, 1.5) rad");
+  require(angle(s.tool_friction_angle), "soil.tool_friction_angle", "must lie in [0, 1.5) rad");
+  require(std::isfinite(s.adhesion) && s.adhesion >= 0.0, "soil.adhesion", "must be finite and non-negative");
+}
 
-EXCAPLAN_INLINE SoilModel::SoilModel(const MachineParameters& m, const Options& options)
-    : soil_(m.soil), geometry_(m.geometry), gravity_(m.gravity), options_(options) {
+EXCAPLAN_INLINE SoilModel::SoilModel() : SoilModel(Soil{}, hx300l_class()) {}
+
+EXCAPLAN_INLINE SoilModel::SoilModel(const Soil& soil, const MachineParameters& m, const Options& options)
+    : soil_(soil), geometry_(m.geometry), gravity_(m.gravity), options_(options) {
   const Soil& s = soil_;
   const bool ok = std::isfinite(s.density) && s.density > 0.0 && std::isfinite(s.cohesion) &&
                   s.cohesion >= 0.0 && std::isfinite(s.adhesion) && s.adhesion >= 0.0 &&

@@ -97,29 +97,41 @@ EXCAPLAN_INLINE MachineParameters machine_from_json(const Json& j) {
   m.bucket_capacity.theta_empty = c.number("theta_empty");
   m.bucket_capacity.theta_full = c.number("theta_full");
 
-  const JsonReader f = top.object("friction");
-  f.only({"coulomb", "static", "stribeck_velocity", "stribeck_exponent", "viscous", "load_coefficient"});
-  m.friction.coulomb = f.fixed<4>("coulomb");
-  m.friction.static_force = f.fixed<4>("static");
-  m.friction.stribeck_velocity = f.fixed<4>("stribeck_velocity");
-  m.friction.stribeck_exponent = f.number("stribeck_exponent");
-  m.friction.viscous = f.fixed<4>("viscous");
-  m.friction.load_coefficient = f.number("load_coefficient");
-
-  const JsonReader s = top.object("soil");
-  s.only({"density", "cohesion", "friction_angle", "tool_friction_angle", "adhesion", "surcharge_from_bucket_fill"});
-  m.soil.density = s.number("density");
-  m.soil.cohesion = s.number("cohesion");
-  m.soil.friction_angle = s.number("friction_angle");
-  m.soil.tool_friction_angle = s.number("tool_friction_angle");
-  m.soil.adhesion = s.number("adhesion");
-  m.soil.surcharge_from_bucket_fill = s.boolean("surcharge_from_bucket_fill");
+  // The plant's sections belong to the file: checked here, returned by plant_parameters_from_json.
+  (void)plant_parameters_from_json(j);
 
   validate(m);
   return m;
 }
 
-EXCAPLAN_INLINE Json machine_to_json(const MachineParameters& m) {
+EXCAPLAN_INLINE PlantParameters plant_parameters_from_json(const Json& j) {
+  PlantParameters p;
+  const JsonReader top(j, "");
+  const JsonReader f = top.object("friction");
+  f.only({"coulomb", "static", "stribeck_velocity", "stribeck_exponent", "viscous", "load_coefficient"});
+  Friction& fr = p.friction;
+  fr.coulomb = f.fixed<4>("coulomb");
+  fr.static_force = f.fixed<4>("static");
+  fr.stribeck_velocity = f.fixed<4>("stribeck_velocity");
+  fr.stribeck_exponent = f.number("stribeck_exponent");
+  fr.viscous = f.fixed<4>("viscous");
+  fr.load_coefficient = f.number("load_coefficient");
+
+  const JsonReader s = top.object("soil");
+  s.only({"density", "cohesion", "friction_angle", "tool_friction_angle", "adhesion", "surcharge_from_bucket_fill"});
+  Soil& so = p.soil;
+  so.density = s.number("density");
+  so.cohesion = s.number("cohesion");
+  so.friction_angle = s.number("friction_angle");
+  so.tool_friction_angle = s.number("tool_friction_angle");
+  so.adhesion = s.number("adhesion");
+  so.surcharge_from_bucket_fill = s.boolean("surcharge_from_bucket_fill");
+
+  validate(p);
+  return p;
+}
+
+EXCAPLAN_INLINE Json machine_to_json(const MachineParameters& m, const PlantParameters& plant) {
   const Geometry& g = m.geometry;
   const Limits& l = m.limits;
   Json j;
@@ -161,18 +173,20 @@ EXCAPLAN_INLINE Json machine_to_json(const MachineParameters& m) {
   j["bucket_capacity"] = Json{{"volume_max", m.bucket_capacity.volume_max},
                               {"theta_empty", m.bucket_capacity.theta_empty},
                               {"theta_full", m.bucket_capacity.theta_full}};
-  j["friction"] = Json{{"coulomb", to_json_array(m.friction.coulomb)},
-                       {"static", to_json_array(m.friction.static_force)},
-                       {"stribeck_velocity", to_json_array(m.friction.stribeck_velocity)},
-                       {"stribeck_exponent", m.friction.stribeck_exponent},
-                       {"viscous", to_json_array(m.friction.viscous)},
-                       {"load_coefficient", m.friction.load_coefficient}};
-  j["soil"] = Json{{"density", m.soil.density},
-                   {"cohesion", m.soil.cohesion},
-                   {"friction_angle", m.soil.friction_angle},
-                   {"tool_friction_angle", m.soil.tool_friction_angle},
-                   {"adhesion", m.soil.adhesion},
-                   {"surcharge_from_bucket_fill", m.soil.surcharge_from_bucket_fill}};
+  const Friction& f = plant.friction;
+  j["friction"] = Json{{"coulomb", to_json_array(f.coulomb)},
+                       {"static", to_json_array(f.static_force)},
+                       {"stribeck_velocity", to_json_array(f.stribeck_velocity)},
+                       {"stribeck_exponent", f.stribeck_exponent},
+                       {"viscous", to_json_array(f.viscous)},
+                       {"load_coefficient", f.load_coefficient}};
+  const Soil& s = plant.soil;
+  j["soil"] = Json{{"density", s.density},
+                   {"cohesion", s.cohesion},
+                   {"friction_angle", s.friction_angle},
+                   {"tool_friction_angle", s.tool_friction_angle},
+                   {"adhesion", s.adhesion},
+                   {"surcharge_from_bucket_fill", s.surcharge_from_bucket_fill}};
   return j;
 }
 
@@ -181,10 +195,15 @@ EXCAPLAN_INLINE MachineParameters load_machine(const std::string& path_or_name) 
   return machine_from_json(read_json_file(path_or_name));
 }
 
-EXCAPLAN_INLINE void save_machine(const MachineParameters& m, const std::string& path) {
+EXCAPLAN_INLINE PlantParameters load_plant_parameters(const std::string& path_or_name) {
+  if (path_or_name == "hx300l_class") return PlantParameters{};
+  return plant_parameters_from_json(read_json_file(path_or_name));
+}
+
+EXCAPLAN_INLINE void save_machine(const MachineParameters& m, const std::string& path, const PlantParameters& plant) {
   std::ofstream out(path);
   if (!out) excaplan::detail::raise("cannot write '" + path + "'");
-  out << machine_to_json(m).dump(2) << '\n';
+  out << machine_to_json(m, plant).dump(2) << '\n';
 }
 
 }  // namespace excaplan::io

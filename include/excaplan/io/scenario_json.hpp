@@ -17,8 +17,8 @@
 ///   "swing_dig": 0.0,                       ψ while digging, rad
 ///   "start_q_theta": [ψ, θ_B, θ_A, θ_K],    start at rest, rad
 ///   "dump": { "swing": 1.5708, "tip": [x, z, θ] },
-///   "soil": { "cohesion": 20000, … },       (optional) any keys of the machine's soil section
-///   "friction": { "viscous": [ … ], … },    (optional) any keys of the machine's friction section
+///   "soil": { "cohesion": 20000, … },       (optional) any keys of the machine file's soil section
+///   "friction": { "viscous": [ … ], … },    (optional) any keys of the machine file's friction section
 ///   "passes": 1,                            dig cycles, integer ≥ 1
 ///   "sim": { "dt_plant": 0.001, "dt_mpc": 0.02, "horizon": 50 } }
 /// @endcode
@@ -33,7 +33,7 @@
 /// Checks beyond the form (each error names the key): the terrain's target below its surface
 /// on [x_min, x_max] (Terrain::check), the swings within the machine's limits, the start
 /// inside the joint ranges the strokes reach, the dump pose reachable by inverse kinematics
-/// with θ ≤ π, the overridden machine valid, passes and horizon positive integers,
+/// with θ ≤ π, the overridden soil and friction valid, passes and horizon positive integers,
 /// 0 < dt_plant ≤ dt_mpc with dt_mpc an integer multiple of dt_plant.
 ///
 /// Size bounds, so that a typo cannot ask for hours of simulation or gigabytes of log (each
@@ -48,6 +48,7 @@
 #include "excaplan/global/global_planner.hpp"
 #include "excaplan/io/machine_json.hpp"
 #include "excaplan/model/machine_parameters.hpp"
+#include "excaplan/sim/plant_parameters.hpp"
 
 #include <string>
 
@@ -74,7 +75,10 @@ struct Scenario {
   std::string name;            ///< "name" or the file's stem
   std::string description;
   std::string machine_source;  ///< "hx300l_class" or the machine file actually read
-  MachineParameters machine;   ///< with the soil and friction overrides applied
+  MachineParameters machine;   ///< the machine file's machine: what the Model is built from
+  /// The machine file's friction and soil sections with the scenario's overrides applied: the
+  /// plant's (PlantOptions::parameters), which the Model does not hold.
+  PlantParameters plant_parameters;
   global::GlobalTask task;     ///< terrain, dig swing, start, dump
   int passes = 1;
   SimSettings sim;

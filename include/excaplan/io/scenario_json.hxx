@@ -224,23 +224,27 @@ EXCAPLAN_INLINE Scenario scenario_from_json_impl(const Json& j, const std::strin
   sc.description = top.has("description") ? top.string("description") : std::string();
 
   // Machine: the built-in name or a file beside (or relative to) the scenario.
+  // The file's friction and soil sections go to the plant's parameters, not to the machine.
   const std::string machine = top.string("machine");
   if (machine == "hx300l_class") {
     sc.machine_source = machine;
     sc.machine = hx300l_class();
+    sc.plant_parameters = PlantParameters{};
   } else {
     sc.machine_source = (!machine.empty() && machine[0] == '/') ? machine : parent_directory(path) + machine;
     try {
-      sc.machine = load_machine(sc.machine_source);
+      const Json file = read_json_file(sc.machine_source);
+      sc.machine = machine_from_json(file);
+      sc.plant_parameters = plant_parameters_from_json(file);
     } catch (const excaplan::invalid_argument& e) {
       excaplan::detail::raise("key 'machine' (" + sc.machine_source + "): " + bare_message(e));
     }
   }
-  if (top.has("soil")) apply_soil(top.object("soil"), sc.machine.soil);
-  if (top.has("friction")) apply_friction(top.object("friction"), sc.machine.friction);
+  if (top.has("soil")) apply_soil(top.object("soil"), sc.plant_parameters.soil);
+  if (top.has("friction")) apply_friction(top.object("friction"), sc.plant_parameters.friction);
   if (top.has("soil") || top.has("friction")) {
     try {
-      validate(sc.machine);
+      validate(sc.plant_parameters);
     } catch (const excaplan::invalid_argument& e) {
       excaplan::detail::raise("keys 'soil'/'friction' override: " + bare_message(e));
     }

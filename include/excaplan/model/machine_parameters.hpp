@@ -1,8 +1,8 @@
 #pragma once
 /// @file machine_parameters.hpp
 /// @brief Everything that describes one excavator (docs/design.md, The machine): geometry, rigid
-///        bodies, limits, bucket capacity, and the friction and soil data used only by the plant
-///        simulator.
+///        bodies, limits, bucket capacity. What only the simulated plant knows, the cylinder
+///        friction and the soil, is not here: it is PlantParameters (sim/plant_parameters.hpp).
 
 #include "excaplan/common.hpp"
 
@@ -92,28 +92,9 @@ struct BucketCapacity {
   double theta_full = 2.9;
 };
 
-/// Steady-state modified LuGre (Stribeck) cylinder friction, per actuator (docs/design.md, Plant).
-struct Friction {
-  Eigen::Vector4d coulomb{3000.0, 2000.0, 2000.0, 1500.0};
-  Eigen::Vector4d static_force{4000.0, 3000.0, 3000.0, 2200.0};  ///< JSON key `static`
-  Eigen::Vector4d stribeck_velocity{0.02, 0.01, 0.01, 0.01};
-  double stribeck_exponent = 2.0;
-  Eigen::Vector4d viscous{10000.0, 8000.0, 6000.0, 5000.0};
-  double load_coefficient = 0.02;
-};
-
-/// Soil data for the Fundamental Earthmoving Equation (docs/design.md, Plant).
-struct Soil {
-  double density = 1800.0;
-  double cohesion = 15000.0;
-  double friction_angle = 0.5236;
-  double tool_friction_angle = 0.3491;
-  double adhesion = 5000.0;
-  bool surcharge_from_bucket_fill = true;
-};
-
 /// One excavator. The default-constructed value is the `hx300l_class` machine of
-/// `data/hx300l_class.json` (docs/design.md, The machine), number for number.
+/// `data/hx300l_class.json` (docs/design.md, The machine), number for number; that file's
+/// "friction" and "soil" sections are the plant's and are read into PlantParameters.
 struct MachineParameters {
   std::string name = "hx300l_class";
   std::string description =
@@ -127,8 +108,6 @@ struct MachineParameters {
   Payload payload;
   Limits limits;
   BucketCapacity bucket_capacity;
-  Friction friction;
-  Soil soil;
 };
 
 /// The default machine (docs/design.md, The machine).
@@ -146,10 +125,6 @@ inline void require_finite(const Eigen::MatrixBase<Derived>& v, const std::strin
 inline void require_positive(double v, const std::string& key) {
   require_finite(v, key);
   if (!(v > 0.0)) raise("machine parameter '" + key + "' must be positive");
-}
-inline void require_non_negative(double v, const std::string& key) {
-  require_finite(v, key);
-  if (!(v >= 0.0)) raise("machine parameter '" + key + "' must not be negative");
 }
 
 inline void validate_body(const RigidBody& b, const std::string& key) {
@@ -233,27 +208,6 @@ inline void validate(const MachineParameters& m) {
   require_finite(c.theta_full, "bucket_capacity.theta_full");
   if (!(c.theta_empty < c.theta_full))
     raise("machine parameter 'bucket_capacity.theta_empty' must be below 'bucket_capacity.theta_full'");
-
-  const Friction& f = m.friction;
-  for (int i = 0; i < 4; ++i) {
-    require_non_negative(f.coulomb(i), "friction.coulomb");
-    require_non_negative(f.static_force(i), "friction.static");
-    require_positive(f.stribeck_velocity(i), "friction.stribeck_velocity");
-    require_non_negative(f.viscous(i), "friction.viscous");
-  }
-  require_positive(f.stribeck_exponent, "friction.stribeck_exponent");
-  require_non_negative(f.load_coefficient, "friction.load_coefficient");
-
-  const Soil& s = m.soil;
-  require_positive(s.density, "soil.density");
-  require_non_negative(s.cohesion, "soil.cohesion");
-  require_finite(s.friction_angle, "soil.friction_angle");
-  if (!(s.friction_angle >= 0.0 && s.friction_angle < 1.5))
-    raise("machine parameter 'soil.friction_angle' must lie in [0, 1.5) rad");
-  require_finite(s.tool_friction_angle, "soil.tool_friction_angle");
-  if (!(s.tool_friction_angle >= 0.0 && s.tool_friction_angle < 1.5))
-    raise("machine parameter 'soil.tool_friction_angle' must lie in [0, 1.5) rad");
-  require_non_negative(s.adhesion, "soil.adhesion");
 }
 
 }  // namespace excaplan

@@ -156,8 +156,11 @@ class Plant {
  public:
   using Options = PlantOptions;
 
-  /// @brief A plant over flat ground z = 0 (x ∈ [0, 12] m), starting at rest at q0.
-  /// @throws excaplan::invalid_argument for bad options or a q0 outside the joint range.
+  /// @brief A plant over flat ground z = 0 (x ∈ [0, 12] m), starting at rest at q0. The
+  ///        model gives the rigid bodies, linkage and limits; `options.parameters` the friction
+  ///        and the soil.
+  /// @throws excaplan::invalid_argument for bad options (validate(options.parameters) among
+  ///         them) or a q0 outside the joint range.
   explicit Plant(const Model& model, const Options& options = Options{},
                  const Eigen::Vector4d& q0 = default_pose());
 
@@ -262,8 +265,6 @@ class Plant {
     Eigen::Matrix<double, 2, 4> J_tip = Eigen::Matrix<double, 2, 4>::Zero();
     SoilForce soil;
   };
-
-  static MachineParameters soil_machine(const Model& model, const Options& options);
 
   // C¹ spring of the end stop: force and potential for a penetration p.
   double stop_force(double p) const noexcept;

@@ -22,9 +22,10 @@ EXCAPLAN_INLINE Plant::Plant(const Model& model, const Options& options, const E
 EXCAPLAN_INLINE Plant::Plant(const Model& model, HeightProfile terrain, const Options& options,
                              const Eigen::Vector4d& q0)
     : model_(&model), options_(options),
-      friction_(options.friction_parameters.value_or(model.parameters().friction), options.friction_options),
-      soil_(soil_machine(model, options), options.soil_options), pump_(model.limits()), terrain_(std::move(terrain)),
-      cut_(terrain_), rng_(options.noise.seed) {
+      friction_(options.parameters.friction, options.friction_options),
+      soil_(options.parameters.soil, model.parameters(), options.soil_options), pump_(model.limits()),
+      terrain_(std::move(terrain)), cut_(terrain_), rng_(options.noise.seed) {
+  validate(options_.parameters);
   if (!(std::isfinite(options_.dt) && options_.dt > 0.0)) detail::raise("Plant: dt must be finite and positive");
   if (!(std::isfinite(options_.substep_stability) && options_.substep_stability > 0.0 &&
         options_.substep_stability <= 2.78))
@@ -242,12 +243,6 @@ EXCAPLAN_INLINE double Plant::energy() const noexcept {
     for (int j = 0; j < 4; ++j) e += stop_energy(lo(j) - L(j)) + stop_energy(L(j) - hi(j));
   }
   return e;
-}
-
-EXCAPLAN_INLINE MachineParameters Plant::soil_machine(const Model& model, const Options& options) {
-  MachineParameters m = model.parameters();
-  if (options.soil_parameters) m.soil = *options.soil_parameters;
-  return m;
 }
 
 EXCAPLAN_INLINE double Plant::stop_force(double p) const noexcept {

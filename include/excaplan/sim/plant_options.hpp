@@ -1,17 +1,16 @@
 #pragma once
 /// @file plant_options.hpp
 /// @brief Settings of the plant simulator (plant.hpp): the injected disturbance, the stroke end
-///        stops, the sensor noise and PlantOptions, which gathers them with the friction and
-///        soil settings.
+///        stops, the sensor noise and PlantOptions, which gathers them with the plant's friction
+///        and soil data (PlantParameters) and the settings of their force laws.
 
 #include "excaplan/common.hpp"
 #include "excaplan/env/cylinder_friction.hpp"
 #include "excaplan/env/soil.hpp"
-#include "excaplan/model/machine_parameters.hpp"
+#include "excaplan/sim/plant_parameters.hpp"
 
 #include <functional>
 #include <limits>
-#include <optional>
 
 namespace excaplan {
 
@@ -56,8 +55,10 @@ struct PlantOptions {
   bool soil = true;             ///< FEE soil force (docs/design.md, Plant)
   bool payload = true;          ///< digging gathers soil into the bucket (its mass enters eq. 2)
   bool terrain_cut = true;      ///< a finished dig lowers the surface the soil force sees
-  std::optional<Friction> friction_parameters;  ///< overrides the machine's friction data
-  std::optional<Soil> soil_parameters;          ///< overrides the machine's soil data
+  /// The friction and soil data (plant truth; the Model has none). Default: the
+  /// `hx300l_class` machine file's; a machine or scenario file's are io::Scenario's
+  /// `plant_parameters` or io::load_plant_parameters().
+  PlantParameters parameters{};
   CylinderFrictionOptions friction_options;
   SoilModelOptions soil_options;
   EndStopOptions end_stop;

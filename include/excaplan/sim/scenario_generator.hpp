@@ -29,6 +29,7 @@
 #include "excaplan/global/global_planner.hpp"
 #include "excaplan/model/machine_parameters.hpp"
 #include "excaplan/model/model.hpp"
+#include "excaplan/sim/plant_parameters.hpp"
 
 #include <cstdint>
 #include <string>
@@ -74,7 +75,8 @@ const char* to_string(RegionPlacement p) noexcept;
 
 /// @brief Ranges of the generator (docs/sweep.md lists what each draws).
 struct ScenarioGeneratorOptions {
-  /// The machine; its soil is replaced by the drawn one.
+  /// The machine (the planners' and the plant's Model). The soil is drawn for each scenario
+  /// (GeneratedScenario::plant_parameters).
   MachineParameters machine = hx300l_class();
   double width_min = 1.5, width_max = 5.5;   ///< region length x_max − x_min, m
   double level_min = -1.0, level_max = 1.0;  ///< surface height at the region's centre, m
@@ -101,7 +103,10 @@ struct GeneratedScenario {
   long index = 0;
   std::string name;         ///< "gen_<seed>_<index>"
   std::string description;  ///< one sentence of what was drawn
-  MachineParameters machine;  ///< the options' machine with the drawn soil
+  MachineParameters machine;  ///< the options' machine
+  /// The plant's data: the drawn soil and the default friction (Friction{}), for
+  /// PlantOptions::parameters.
+  PlantParameters plant_parameters;
   global::GlobalTask task;    ///< terrain, dig swing, start, dump
   /// The terrain's polynomials, a_0 … a_3 in x (kept for writing the scenario file).
   Eigen::VectorXd surface_coefficients, target_coefficients;

@@ -153,7 +153,7 @@ EXCAPLAN_INLINE GeneratedScenario ScenarioGenerator::generate(long index) const 
   // φ 35°) to hard clay (h = 1: 2050 kg/m³, c 80 kPa, φ 10°), with some scatter around the line.
   g.hardness = rng.uniform(o.hardness_min, o.hardness_max);
   const double h_soil = g.hardness;
-  Soil& soil = g.machine.soil;
+  Soil& soil = g.plant_parameters.soil;
   soil.density = 1500.0 + 550.0 * h_soil + rng.uniform(-50.0, 50.0);
   soil.cohesion = 500.0 * std::pow(160.0, h_soil) * rng.uniform(0.8, 1.25);
   const double deg = M_PI / 180.0;
