@@ -1,10 +1,13 @@
 #include "excaplan/io/json_value.hpp"
 #include "excaplan/io/machine_json.hpp"
 #include "excaplan/model/model.hpp"
+#include "excaplan/sim/plant.hpp"
 
 #include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
 
 #include <cstdio>
+#include <fstream>
 
 using namespace excaplan;
 using io::Json;
@@ -21,14 +24,60 @@ void require_rejected(const Json& j, const std::string& fragment) {
 }
 }  // namespace
 
-TEST_CASE("the C++ default machine equals data/hx300l_class.json number for number", "[io][parameters]") {
-  const MachineParameters from_file = io::machine_from_json(default_json());
+TEST_CASE("the C++ default machine and plant equal data/hx300l_class.json number for number", "[io][parameters]") {
+  const Json file = default_json();
+  const MachineParameters from_file = io::machine_from_json(file);
+  const PlantParameters plant_from_file = io::plant_parameters_from_json(file);
   // Compare through the JSON form: every key, every number, exactly.
-  const Json a = io::machine_to_json(from_file), b = io::machine_to_json(hx300l_class());
+  const Json a = io::machine_to_json(from_file, plant_from_file), b = io::machine_to_json(hx300l_class(), PlantParameters{});
   CHECK(a == b);
+  CHECK(a == file);  // and the written form is the file itself
   CHECK(from_file.inertia.upper.inertia_about_com(2) == 40600.0);
   CHECK(from_file.limits.pump_area_retract(1, 2) == 0.0106029);
-  CHECK(io::plant_parameters_from_json(default_json()).friction.static_force(3) == 2200.0);
+  CHECK(plant_from_file.friction.static_force(3) == 2200.0);
+}
+
+TEST_CASE("a machine file's friction and soil sections are read into the plant's parameters", "[io][parameters]") {
+  // The file parsed on its own, with nlohmann::json directly, not through the library's reader.
+  std::ifstream in(kMachineFile);
+  REQUIRE(in);
+  const nlohmann::json raw = nlohmann::json::parse(in);
+  const double static_bucket = raw.at("friction").at("static").at(3).get<double>();
+  const double cohesion = raw.at("soil").at("cohesion").get<double>();
+  REQUIRE(static_bucket == 2200.0);
+  REQUIRE(cohesion == 15000.0);
+
+  const PlantParameters p = io::load_plant_parameters(kMachineFile);
+  CHECK(p.friction.static_force(3) == static_bucket);
+  CHECK(p.soil.cohesion == cohesion);
+  CHECK(io::machine_to_json(hx300l_class(), io::load_plant_parameters("hx300l_class")) == io::machine_to_json(hx300l_class(), p));
+
+  // A file whose sections differ from the defaults: the numbers come from the file, and the
+  // machine read from it is the same machine (the sections do not reach MachineParameters).
+  nlohmann::json edited = raw;
+  edited["friction"]["static"][3] = 2345.0;
+  edited["soil"]["cohesion"] = 27500.0;
+  const std::string path = std::string(EXCAPLAN_BINARY_DIR) + "/plant_parameters_machine.json";
+  {
+    std::ofstream out(path);
+    REQUIRE(out);
+    out << edited.dump(2) << '\n';
+  }
+  const PlantParameters q = io::load_plant_parameters(path);
+  const MachineParameters m = io::load_machine(path);
+  std::remove(path.c_str());
+  CHECK(q.friction.static_force(3) == 2345.0);
+  CHECK(q.soil.cohesion == 27500.0);
+  CHECK(q.friction.coulomb == p.friction.coulomb);
+  CHECK(io::machine_to_json(m) == io::machine_to_json(hx300l_class()));
+
+  // The plant built with them uses them.
+  PlantOptions o;
+  o.parameters = q;
+  const Model model(m);
+  const Plant plant(model, o);
+  CHECK(plant.friction_model().parameters().static_force(3) == 2345.0);
+  CHECK(plant.soil_model().soil().cohesion == 27500.0);
 }
 
 TEST_CASE("machine JSON round trip through a file", "[io][parameters]") {
@@ -36,10 +85,14 @@ TEST_CASE("machine JSON round trip through a file", "[io][parameters]") {
   m.name = "modified";
   m.inertia.boom.mass = 2500.0;
   m.limits.power_max = 150000.0;
+  PlantParameters plant;
+  plant.friction.viscous(1) = 9000.0;
+  plant.soil.surcharge_from_bucket_fill = false;
   const std::string path = std::string(EXCAPLAN_BINARY_DIR) + "/roundtrip_machine.json";
-  io::save_machine(m, path);
+  io::save_machine(m, path, plant);
   const MachineParameters back = io::load_machine(path);
-  CHECK(io::machine_to_json(back) == io::machine_to_json(m));
+  const PlantParameters plant_back = io::load_plant_parameters(path);
+  CHECK(io::machine_to_json(back, plant_back) == io::machine_to_json(m, plant));
   std::remove(path.c_str());
   CHECK(io::machine_to_json(io::load_machine("hx300l_class")) == io::machine_to_json(hx300l_class()));
 }
@@ -66,6 +119,15 @@ TEST_CASE("a mistyped or unknown key is an error naming the key", "[io][errors]"
   j = default_json();
   j["soil"]["surcharge_from_bucket_fill"] = 1;
   require_rejected(j, "'soil.surcharge_from_bucket_fill' must be true or false");
+  CHECK_THROWS_WITH(io::plant_parameters_from_json(j), Catch::Contains("'soil.surcharge_from_bucket_fill' must be true or false"));
+  j = default_json();
+  j["friction"]["viscus"] = 1.0;
+  require_rejected(j, "unknown key 'friction.viscus'");  // the machine reader checks the whole file
+  CHECK_THROWS_WITH(io::plant_parameters_from_json(j), Catch::Contains("unknown key 'friction.viscus'"));
+  j = default_json();
+  j.erase("soil");
+  require_rejected(j, "missing key 'soil'");
+  CHECK_THROWS_WITH(io::plant_parameters_from_json(j), Catch::Contains("missing key 'soil'"));
   CHECK_THROWS_WITH(io::load_machine("/no/such/machine.json"), Catch::Contains("cannot open"));
 }
 
@@ -85,6 +147,13 @@ TEST_CASE("impossible values are rejected", "[io][errors][parameters]") {
   j = default_json();
   j["inertia"]["upper"]["inertia_about_com"] = Json::array({1.0, 1.0, 40600.0});  // not a real body
   require_rejected(j, "triangle inequality");
+  j = default_json();
+  j["soil"]["friction_angle"] = 1.6;
+  require_rejected(j, "soil.friction_angle");
+  CHECK_THROWS_WITH(io::plant_parameters_from_json(j), Catch::Contains("soil.friction_angle"));
+  j = default_json();
+  j["friction"]["stribeck_velocity"][0] = 0.0;
+  CHECK_THROWS_WITH(io::plant_parameters_from_json(j), Catch::Contains("friction.stribeck_velocity"));
 }
 
 TEST_CASE("NaN parameters are rejected by validate() and by the Model", "[parameters][errors]") {

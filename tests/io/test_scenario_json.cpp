@@ -6,6 +6,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <limits>
@@ -65,6 +66,8 @@ TEST_CASE("scenario: the shipped files load with the numbers of the paper's scen
       CHECK(s.machine_source == "hx300l_class");
     }
     CHECK(s.machine.geometry.boom_length == hx300l_class().geometry.boom_length);
+    // The machine file's friction and soil (deep) or the built-in ones (shallow): the defaults.
+    CHECK(io::machine_to_json(s.machine, s.plant_parameters) == io::machine_to_json(hx300l_class(), PlantParameters{}));
     // The start of the scenarios: tip at x 6.0, z 2.0, theta 1.2.
     const Model m(s.machine);
     CHECK(m.tip_pose(s.task.start_q_theta).isApprox(Eigen::Vector3d(6.0, 2.0, 1.2), 2e-3));
@@ -84,6 +87,26 @@ TEST_CASE("scenario: overrides of soil and friction", "[scenario]") {
   CHECK(p.friction.coulomb == Friction{}.coulomb);
   CHECK(s.name == "shallow");
   // The machine is the built-in one, untouched by the overrides.
+  CHECK(io::machine_to_json(s.machine) == io::machine_to_json(hx300l_class()));
+}
+
+TEST_CASE("scenario: a machine file's friction and soil become the plant's, under the overrides", "[scenario]") {
+  PlantParameters plant;
+  plant.soil.cohesion = 31000.0;
+  plant.soil.adhesion = 7000.0;
+  plant.friction.load_coefficient = 0.03;
+  const std::string machine = std::string(EXCAPLAN_BINARY_DIR) + "/scenario_test_machine.json";
+  io::save_machine(hx300l_class(), machine, plant);
+  Json j = shallow_json();
+  j["machine"] = machine;  // absolute
+  j["soil"] = {{"adhesion", 6000.0}};
+  const io::Scenario s = io::scenario_from_json(j, "x.json");
+  std::remove(machine.c_str());
+  CHECK(s.machine_source == machine);
+  CHECK(s.plant_parameters.soil.cohesion == 31000.0);   // the file's
+  CHECK(s.plant_parameters.soil.adhesion == 6000.0);    // the scenario's override
+  CHECK(s.plant_parameters.friction.load_coefficient == 0.03);
+  CHECK(s.plant_parameters.friction.viscous == Friction{}.viscous);
   CHECK(io::machine_to_json(s.machine) == io::machine_to_json(hx300l_class()));
 }
 
