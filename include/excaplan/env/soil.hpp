@@ -1,68 +1,11 @@
 #pragma once
 /// @file soil.hpp
-/// @brief Soil–bucket interaction by the Fundamental Earthmoving Equation (FEE; Reece 1964,
-///        McKyes 1985 "Soil Cutting and Tillage" ch. 4, as used for excavators by Luengo,
-///        Singh & Cannon 1998), a disturbance of the plant simulator only (docs/design.md, Plant).
-///
-/// While the bucket tip T is below the surface, at depth d = z_surf(E_x) − E_z > 0, the soil
-/// resists with the force of a flat blade of width w cutting a wedge of depth d:
-///
-///   P = w (gamma d² N_gamma + c d N_c + q d N_q + c_a d N_a),       gamma = rho_soil g,
-///
-/// minimised over the failure angle beta. With rho the rake angle, phi the soil friction angle,
-/// delta the tool friction angle, and D = sin(rho + delta + beta + phi) / sin(beta + phi)
-/// = cos(rho + delta) + sin(rho + delta) cot(beta + phi), the McKyes factors are
-///
-///   N_gamma = (cot rho + cot beta) / (2 D)
-///   N_c     = (1 + cot beta cot(beta + phi)) / D    = cos phi / (sin beta sin(beta + phi) D)
-///   N_q     = (cot rho + cot beta) / D
-///   N_a     = (1 − cot rho cot(beta + phi)) / D     = −cos(rho + beta + phi) / (sin rho sin(beta + phi) D)
-///
-/// They follow from the force balance of the wedge between the blade (leaning back at rho from
-/// the horizontal) and the planar failure surface (rising ahead at beta): weight
-/// ½ gamma w d² (cot rho + cot beta), surcharge q on the wedge top w d (cot rho + cot beta),
-/// cohesion c on the failure plane of length d / sin beta, adhesion c_a on the blade of length
-/// d / sin rho, the soil reaction inclined at phi and the tool force at delta from the normals;
-/// eliminating the soil reaction gives
-///   P sin(rho + delta + beta + phi) = (W + Q) sin(beta + phi) + C cos phi − C_a cos(rho + beta + phi).
-///
-/// Conventions of this implementation (the FEE is written for a flat blade on level ground and
-/// a bucket is neither; the reasoning is in docs/plant.md):
-/// - Rake angle: rho = atan2(H_z − T_z, H_x − T_x), the inclination of the bucket's bottom line
-///   tip T → heel H above the horizontal direction +x of F_C (away from the cabin), i.e. the
-///   blade angle seen by soil ahead of a tip that is pulled toward the cabin (the digging
-///   stroke). rho is clamped to [rake_min, rake_max] with rake_max = π − delta − phi − 0.2 rad so
-///   that the wedge stays closed (cot rho + cot beta > 0, D > 0). A heel below the tip or a
-///   vertical bottom still gets a finite force from the clamped angle.
-/// - beta minimises P over [beta_min, min(π/2, π − rho − delta − phi − wedge_margin)]: a dense
-///   scan of `scan_points` samples, then golden-section refinement around the best sample
-///   (deterministic, no allocation, ≈ 60 evaluations).
-/// - Depth is clamped to `max_depth`; the slope of the surface is ignored (level-ground FEE).
-/// - Surcharge q (N/m²): the weight of the soil already in the bucket spread over the bucket
-///   chord length × width, q = rho_soil g V_payload / (bucket_length w), when
-///   `Soil::surcharge_from_bucket_fill`; else 0.
-/// - Direction. P is the force of the blade on the soil, inclined at delta to the blade normal
-///   (the soil slides up the blade face, so the tool's friction on it points down the blade).
-///   With the blade direction b = (cos rho, sin rho) (tip → heel) and its face normal
-///   n = (−sin rho, cos rho) (into the soil ahead of the tip), the force on the BUCKET is
-///     F = P m(s) e,   e = sin(delta) b − cos(delta) n = (sin(rho + delta), −cos(rho + delta)),
-///   in the cut plane (x, z of F_C): a horizontal part P sin(rho + delta) that resists the pull
-///   toward the cabin and a vertical part P cos(rho + delta) that pushes the bucket down
-///   (≈ 0.5 P at rho + delta = 60°).
-/// - Mobilisation m(s). The FEE is a failure load: it is reached when the blade moves into the
-///   soil ahead of it, i.e. at a positive loading speed s = −e·v (v the planar tip velocity;
-///   s = v sin(rho + delta) for a horizontal pull at v). m is the C¹ smoothstep of s/v_m on
-///   [0, 1] (v_m = `loading_speed`, default 2 cm/s): exactly 1 at s ≥ v_m, so the equation holds
-///   unchanged at cutting speed, and 0 at s ≤ 0: a tip that moves away from the face (pushed
-///   back, or plunged steeper than rho + delta below the horizontal) unloads it. The force
-///   therefore never does positive work, F·v = −P m(s) s ≤ 0. Below v_m the soil acts like a
-///   stiff damper, P·1.5/v_m at most, which holds a bucket against a sub-failure load with a
-///   creep under v_m, the way the tanh sign holds a cylinder against static friction.
-/// - The force acts at the tip and maps into joint space by the planar (x, z) rows of the tip
-///   Jacobian, Delta_soil = J_E,xz^T F (virtual work F·dE = (J^T F)·dq; swing column zero).
-///   The bucket column of J_E,xz is perp(T − Q), so the bucket joint gets the moment of F about
-///   the bucket pin Q.
-/// - P is clamped at ≥ 0 (a large adhesion could make the formula negative).
+/// @brief The soil's resistance to the bucket, a disturbance of the plant simulator only:
+///        `Soil`, the soil data (plant truth: PlantParameters, sim/plant_parameters.hpp), and
+///        `SoilModel`, the Fundamental Earthmoving Equation (FEE; McKyes 1985, as used for
+///        excavators by Luengo, Singh & Cannon 1998) at the bucket tip, and its joint-space
+///        image. The equation, how it is applied to a bucket, and why: docs/plant.md, The soil
+///        force.
 
 #include "excaplan/common.hpp"
 #include "excaplan/env/height_profile.hpp"
@@ -97,7 +40,7 @@ void validate(const Soil& s);
 
 /// @brief Settings of SoilModel.
 struct SoilModelOptions {
-  /// v_m: the loading speed at which the FEE force is fully mobilised, m/s (file comment).
+  /// v_m: the loading speed at which the FEE force is fully mobilised, m/s (docs/plant.md).
   double loading_speed = 0.02;
   double max_depth = 3.0;        ///< depth clamp, m
   double rake_min = 0.1745;      ///< lower clamp of rho, rad (10°)
@@ -140,7 +83,7 @@ struct FeeResult {
 struct SoilForce {
   SoilStatus status = SoilStatus::above_surface;
   Eigen::Vector2d force = Eigen::Vector2d::Zero();  ///< [F_x, F_z] on the bucket at the tip, F_C, N
-  /// e = (sin(rho + delta), −cos(rho + delta)): the unit direction of the force (file comment)
+  /// e = (sin(rho + delta), −cos(rho + delta)): the unit direction of the force (docs/plant.md)
   Eigen::Vector2d direction = Eigen::Vector2d::Zero();
   double loading_speed = 0.0;  ///< s = −e·v, m/s
   double mobilisation = 0.0;   ///< m(s) in [0, 1]; |force| = P m(s)

@@ -1,68 +1,14 @@
 #pragma once
 /// @file plant.hpp
-/// @brief The plant simulator (PLANT of the paper's Fig. 2): the joint-space dynamics eq. (2),
-///        M_theta qddot + h_theta = J_theta^T u + Delta, integrated by classical RK4 (1 ms by
-///        default, in as many substeps as the stiffness needs), with what the planners and the
-///        observer never see: cylinder friction, the FEE soil force, the payload of gathered
-///        soil and the terrain cut, the pumps' flow and power limits, plus optional injected
-///        disturbances and sensor noise for tests. docs/plant.md gives the reasoning.
-///
-/// What Delta contains. The logged true disturbance is every generalized joint force that is not
-/// J_theta^T u: friction J_theta^T F_fric + soil J_E^T F_soil + the injected Delta_ext + the
-/// stroke end-stop force J_theta^T F_stop + the force the pump limits take from the actuators.
-/// All but the last are evaluated at the state at the START of the step (the first RK4 stage),
-/// so that M(q_k) qddot_k + h(q_k, qdot_k) − J_theta(q_k)^T u_k = Delta_k holds at the logged
-/// samples while the pumps do not limit; the pump part is the mean over the step. Inside a step
-/// every RK4 stage re-evaluates friction, soil, end stops and Delta_ext (at the stage time); the
-/// payload mass and the terrain are held for the step. The payload is part of the plant's rigid-body model (its mass enters M, C, G),
-/// not of Delta: an observer that runs the nominal model (payload 0) sees its weight and inertia
-/// in Delta_hat on top of the logged Delta.
-///
-/// Stroke end stops. Beyond a stroke limit (and the swing limits) a stiff spring-damper acts in
-/// cylinder space: spring force s(p) = k p²/(2 delta_s) for a penetration 0 ≤ p ≤ delta_s and
-/// k (p − delta_s/2) beyond (C¹ onset, so RK4 keeps its order through contact), plus a damper
-/// c = 2 zeta sqrt(k m_eff) with m_eff = M_jj / (dL_j/dtheta_j)², faded in with min(p/delta_s, 1)
-/// and never pulling. Defaults (k = 1e8 N/m or N·m/rad, zeta = 0.7, delta_s = 1 mm) hold the
-/// largest cylinder force with ≈ 5 mm of overtravel and keep RK4 at 1 ms well inside its
-/// stability region. With zeta = 0 the stop is conservative and its potential is part of
-/// energy().
-///
-/// Terrain and payload. The plant owns two height profiles: `terrain()`, the surface the soil
-/// force sees (the surface as it was when the current dig started), and `cut_surface()`, which
-/// every step lowers to min(surface, tip path) along the tip's segment. A dig starts when the
-/// tip goes below `terrain()` and ends when it comes back above; the end commits the cut,
-/// terrain() ← cut_surface(). The area each step removes from cut_surface(), times the bucket
-/// width, goes into the bucket. What exceeds the bucket's capacity spills at once onto
-/// cut_surface() ahead of the tip; the capacity is V_cap(theta) (excavation_volume.hpp) out of
-/// the soil and the full V_max while digging (the ground holds the load in a bucket that is not
-/// yet curled), so the payload at the end of a dig is min(cut, V_cap(theta_end)) as the
-/// planners assume. It spills on the side away from the heel, spread by `spill_spread` and the
-/// repose angle, or off the profile when the bucket is swung off the profile's plane; so a full
-/// bucket pushes a heap ahead of it, a tip that leaves the soil with the bucket not curled drops
-/// what it cannot hold, and opening the bucket pours it out. soil_ledger() keeps the balance
-/// (soil_ledger.hpp). The payload's mass rho_payload V_p enters the dynamics through
-/// `payload_mass`.
-///
-/// Stiffness. The tanh sign of the friction and the mobilisation ramp of the soil force are very
-/// steep near rest (friction (F_s + mu_L |u|)/eps reaches 1e7 N/(m/s) on the bucket cylinder at
-/// full force; the soil 1.5 P/v_m ≈ 6e6 N/(m/s) at 1 m depth) against a ≈ 350 kg effective tip
-/// mass: beyond what explicit RK4 at 1 ms can integrate. The laws are kept as written; instead
-/// each step estimates lambda, the sum of those slopes through the inverse mass they act on
-/// (J_j² (M^-1)_jj per cylinder, e^T J_xz M^-1 J_xz^T e at the tip), at the lowest speed the
-/// step can reach from its start, and takes n = ceil(lambda dt / substep_stability) RK4
-/// substeps (at most max_substeps). Most steps need one.
-///
-/// Pump limits. After each substep the cylinder speeds are shared as PumpLimit says
-/// (pump_limit.hpp): the speeds of the limited cylinders are set to their share by an impulse
-/// that acts on those cylinders only (so the others keep their own dynamics), i.e. the pump
-/// cannot hold the commanded force at that speed. The impulse, divided by dt, is reported as
-/// the force the pumps took away.
+/// @brief The plant simulator (PLANT of the paper's Fig. 2): eq. (2), M_theta qddot + h_theta =
+///        J_theta^T u + Delta, integrated by RK4 in as many substeps as the stiffness needs, with
+///        its own data (PlantOptions::parameters: friction and soil) and what the planners and the
+///        observer, which take only a Model, cannot see: friction, the FEE soil force, the payload
+///        and the terrain cut, the pumps' limits, stroke end stops, injected disturbances and
+///        sensor noise. Settings in plant_options.hpp; the design in docs/plant.md.
 ///
 /// Real-time contract: step() is noexcept and allocates nothing (unless a user callback does);
 /// set-up (constructors, reset(), set_terrain()) throws excaplan::invalid_argument on misuse.
-///
-/// The settings (PlantOptions, EndStopOptions, SensorNoise, ExternalDisturbance) are in
-/// plant_options.hpp, included here.
 
 #include "excaplan/common.hpp"
 #include "excaplan/env/cylinder_friction.hpp"
@@ -192,7 +138,7 @@ class Plant {
   /// @brief One step of eq. (2) with the default dt.
   PlantStepResult step(const Eigen::Vector4d& u) noexcept { return step(u, options_.dt); }
 
-  /// @brief One step of eq. (2) over dt (RK4 substeps, file comment) with u saturated at
+  /// @brief One step of eq. (2) over dt (RK4 substeps, docs/plant.md) with u saturated at
   ///        limits.force_min/max and held constant (zero-order hold). Rejects NaN u or a bad dt
   ///        with a status, leaving the state unchanged.
   PlantStepResult step(const Eigen::Vector4d& u, double dt) noexcept;

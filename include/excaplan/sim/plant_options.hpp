@@ -33,7 +33,7 @@ struct ExternalDisturbance {
   Eigen::Vector4d evaluate(double t, const Eigen::Vector4d& q, const Eigen::Vector4d& qdot) const noexcept;
 };
 
-/// @brief Stroke end stops (see the file comment of plant.hpp).
+/// @brief Stroke end stops (docs/plant.md, Stroke end stops).
 struct EndStopOptions {
   bool enabled = true;
   double stiffness = 1e8;      ///< k, N/m (swing N·m/rad)
