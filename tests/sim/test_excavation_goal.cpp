@@ -160,6 +160,31 @@ TEST_CASE("pass planner: far-to-near windows of about one bucket, floors at the 
   CHECK_THROWS_WITH(plan_next_pass(ground, g, capacity_area, o, w, t), Catch::Contains("layer_depth"));
 }
 
+TEST_CASE("pass planner: a window set aside is not dug, the soil elsewhere is", "[excavation][pass]") {
+  const Model& m = default_model();
+  const HeightProfile ground = flat_ground();
+  const ExcavationGoal g = achievable_goal(m, flat_task(1.5, 4.5, 9.5), ground, 0.0);
+  const PassPlannerOptions o;
+  const double capacity_area = 1.27 / 1.4;
+  PassWindow first, next;
+  Terrain t;
+  REQUIRE(plan_next_pass(ground, g, capacity_area, o, first, t));
+  // Set aside, the far window gives way to the next one toward the cabin, which may reach back
+  // over it only by the overlap and still holds about a bucket of its own.
+  REQUIRE(plan_next_pass(ground, g, capacity_area, o, next, t, {first}));
+  CHECK(next.x_hi <= first.x_lo + o.overlap + 0.06);
+  CHECK(next.x_lo < first.x_lo - 0.5);
+  CHECK(next.area >= 0.8 * o.fill * capacity_area);
+  CHECK_NOTHROW(t.check());
+  // Everything set aside: no pass, as when nothing is left.
+  PassWindow all;
+  all.x_lo = g.x_min - 1.0;
+  all.x_hi = g.x_max + 1.0;
+  PassWindow none;
+  Terrain unused;
+  CHECK_FALSE(plan_next_pass(ground, g, capacity_area, o, none, unused, {all}));
+}
+
 TEST_CASE("excavation: a shallow trench dug pass after pass to the end", "[excavation][multipass]") {
   const Model& m = default_model();
   const global::GlobalTask task = shallow_trench_task();
@@ -222,4 +247,31 @@ TEST_CASE("excavation: max_passes and stalled are reported", "[excavation][multi
   CHECK(nothing.passes.empty());
   options.passes = -1;
   CHECK_THROWS_WITH(simulate_excavation(m, task, options), Catch::Contains("passes"));
+  options.passes = 1;
+  options.window_retries = -1;
+  CHECK_THROWS_WITH(simulate_excavation(m, task, options), Catch::Contains("window_retries"));
+}
+
+TEST_CASE("excavation: a window whose plans fail gives way to others before plan_failed", "[excavation][multipass]") {
+  const Model& m = default_model();
+  global::GlobalTask task = shallow_trench_task();
+  task.terrain = flat_task(0.8, 6.0, 9.0);  // room for several windows
+  ExcavationOptions options = deterministic(3);
+  options.pass.fill = 0.3;
+  options.planner.dig.solver.max_iterations = 2;  // every dig NLP stops short
+  const ExcavationResult run = simulate_excavation(m, task, options);
+  CHECK(run.status == ExcavationStatus::plan_failed);
+  REQUIRE(run.passes.size() == 1);
+  const PassResult& p = run.passes.front();
+  // Coarser field, longer budget, then window_retries other windows, each a new plan.
+  CHECK(p.replans == 2 + options.window_retries);
+  CHECK_THAT(run.message, Catch::Contains("pass 1: max_iterations"));
+  CHECK_THAT(run.message, Catch::Contains("2 windows tried before it failed too"));
+  CHECK(std::abs(run.volume_balance) <= 1e-12);  // nothing was dug
+  options.window_retries = 0;
+  const ExcavationResult at_once = simulate_excavation(m, task, options);
+  CHECK(at_once.status == ExcavationStatus::plan_failed);
+  REQUIRE(at_once.passes.size() == 1);
+  CHECK(at_once.passes.front().replans == 2);
+  CHECK_THAT(at_once.message, !Catch::Contains("windows tried"));
 }

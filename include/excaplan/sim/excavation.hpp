@@ -54,6 +54,9 @@ struct ExcavationOptions {
   /// Re-plan (once, on a finer height field) when the plan's swept volume and the one its path
   /// cuts from the real ground differ by more than this fraction.
   double volume_check = 0.10;
+  /// When a window's plans fail, the pass tries up to this many other windows (the failed ones
+  /// set aside until a pass succeeds) before it reports plan_failed.
+  int window_retries = 2;
   double terrain_spacing = 0.02;    ///< grid of the plant's height profile, m
   bool keep_log = true;             ///< keep every ClosedLoopSample (one per log_every plant steps)
 
@@ -65,7 +68,7 @@ struct ExcavationOptions {
 struct PassResult {
   global::GlobalPlan plan;  ///< the global plan it followed
   PassWindow window;        ///< where and how deep it dug
-  int replans = 0;          ///< re-plans after the volume check
+  int replans = 0;          ///< re-plans (volume check, failed plans, other windows)
   double plan_time = 0.0;   ///< wall-clock time of its global plans (re-plans included), s
   /// The plan's swept volume, and what its tip path cuts from the real ground (capped at the
   /// bucket's capacity), m³.

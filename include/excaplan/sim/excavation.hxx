@@ -38,6 +38,8 @@ EXCAPLAN_INLINE void ExcavationOptions::check() const {
   if (!non_negative(remaining_fraction)) detail::raise("ExcavationOptions: remaining_fraction must be non-negative");
   if (!non_negative(stall_fraction)) detail::raise("ExcavationOptions: stall_fraction must be non-negative");
   if (!positive(volume_check)) detail::raise("ExcavationOptions: volume_check must be positive");
+  if (window_retries < 0 || window_retries > 100)
+    detail::raise("ExcavationOptions: window_retries must lie in [0, 100]");
   if (!(positive(terrain_spacing) && terrain_spacing >= 1e-3))
     detail::raise("ExcavationOptions: terrain_spacing must be at least 1 mm");
   goal.check();
@@ -117,6 +119,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   std::unique_ptr<ClosedLoop> loop;
   const int pass_limit = options.passes > 0 ? options.passes : options.max_auto_passes;
   int small_passes = 0;
+  std::vector<PassWindow> avoid;  // windows whose plans failed, set aside until a pass succeeds
   double t = 0.0;
   bool done = false;
   for (int pass = 1; pass <= pass_limit && !done; ++pass) {
@@ -157,7 +160,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     // coarser, smoother one when the plan failed.
     const auto replan = [&](const PassPlannerOptions& po) {
       PassWindow w;
-      if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain)) return;
+      if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, avoid)) return;
       task.terrain = pass_terrain;
       global::GlobalPlan again = planner.plan(task, options.backend);
       r.plan_time += again.plan_time;
@@ -185,14 +188,31 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
         ++r.replans;
         if (succeeded(again)) r.plan = std::move(again);
       }
+      // An operator digs elsewhere when one spot is awkward: the failed window waits until
+      // the ground around it has changed.
+      for (int k = 0; k < options.window_retries && !succeeded(r.plan); ++k) {
+        avoid.push_back(r.window);
+        PassWindow w;
+        if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, w, pass_terrain, avoid)) break;
+        task.terrain = pass_terrain;
+        global::GlobalPlan again = planner.plan(task, options.backend);
+        r.plan_time += again.plan_time;
+        ++r.replans;
+        r.window = w;
+        r.plan = std::move(again);
+      }
     }
     if (succeeded(r.plan)) volume_agrees();
     if (!r.plan.success() || !r.plan.has_trajectory) {
       result.status = ExcavationStatus::plan_failed;
       result.message = "pass " + std::to_string(pass) + ": " + nlp::to_string(r.plan.status) + ": " + r.plan.message;
+      if (!avoid.empty())
+        result.message += " (the plans of " + std::to_string(avoid.size()) + " window" +
+                          (avoid.size() > 1 ? "s" : "") + " tried before it failed too)";
       result.passes.push_back(std::move(r));
       break;
     }
+    avoid.clear();
     result.passes.push_back(std::move(r));
     PassResult& p = result.passes.back();
     auto next_reference = std::make_unique<GlobalReference>(p.plan.trajectory, t);

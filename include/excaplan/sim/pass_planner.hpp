@@ -9,6 +9,8 @@
 #include "excaplan/env/terrain.hpp"
 #include "excaplan/sim/excavation_goal.hpp"
 
+#include <vector>
+
 namespace excaplan {
 
 /// @brief Settings of plan_next_pass().
@@ -50,10 +52,12 @@ struct PassWindow {
 ///        pass's terrain: surface the ground, target the layer floor max(goal, ground − depth),
 ///        both as height fields over the window.
 /// @param capacity_area the bucket's V_max divided by its width, m²
+/// @param avoid windows not to dig now (their plans failed): their material is left for later
 /// @return false (and leaves `window` and `terrain` alone) when no soil thicker than
-///         done_tolerance is left above the goal.
+///         done_tolerance is left above the goal outside `avoid`.
 bool plan_next_pass(const HeightProfile& ground, const ExcavationGoal& goal, double capacity_area,
-                    const PassPlannerOptions& options, PassWindow& window, Terrain& terrain);
+                    const PassPlannerOptions& options, PassWindow& window, Terrain& terrain,
+                    const std::vector<PassWindow>& avoid = {});
 
 }  // namespace excaplan
 

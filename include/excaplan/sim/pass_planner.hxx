@@ -33,7 +33,8 @@ EXCAPLAN_INLINE void PassPlannerOptions::check() const {
 }
 
 EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const ExcavationGoal& goal, double capacity_area,
-                                    const PassPlannerOptions& o, PassWindow& window, Terrain& terrain) {
+                                    const PassPlannerOptions& o, PassWindow& window, Terrain& terrain,
+                                    const std::vector<PassWindow>& avoid) {
   o.check();
   if (!(std::isfinite(capacity_area) && capacity_area > 0.0))
     detail::raise("plan_next_pass: capacity_area must be positive");
@@ -42,8 +43,11 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   for (Eigen::Index i = 0; i < goal.goal.size(); ++i) {
     const double xi = goal.goal.x_at(i);
     if (xi < goal.x_min - 1e-9 || xi > goal.x_max + 1e-9) continue;
+    const bool avoided = std::any_of(avoid.begin(), avoid.end(), [&](const PassWindow& w) {
+      return xi >= w.x_lo - 1e-9 && xi <= w.x_hi + 1e-9;
+    });
     xs.push_back(xi);
-    rs.push_back(std::max(0.0, ground.height(xi) - goal.goal.heights()(i)));
+    rs.push_back(avoided ? 0.0 : std::max(0.0, ground.height(xi) - goal.goal.heights()(i)));
   }
   if (xs.size() < 2) return false;
   const double r_max = *std::max_element(rs.begin(), rs.end());
