@@ -11,6 +11,7 @@
 #include "excaplan/global/global_planner.hpp"
 #include "excaplan/sim/closed_loop.hpp"
 #include "excaplan/sim/excavation_goal.hpp"
+#include "excaplan/sim/layer_depth.hpp"
 #include "excaplan/sim/pass_planner.hpp"
 #include "excaplan/sim/plant.hpp"
 
@@ -57,6 +58,10 @@ struct ExcavationOptions {
   /// When a window's plans fail, the pass tries up to this many other windows (the failed ones
   /// set aside until a pass succeeds) before it reports plan_failed.
   int window_retries = 2;
+  /// Each pass's layer is at most as deep as the earthmoving equation, with the site's soil
+  /// (plant.parameters.soil), lets the cylinders hold at a digging pose (sim/layer_depth.hpp).
+  bool force_limited_layers = true;
+  LayerDepthOptions layer_force{};
   double terrain_spacing = 0.02;    ///< grid of the plant's height profile, m
   bool keep_log = true;             ///< keep every ClosedLoopSample (one per log_every plant steps)
 

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -44,6 +45,7 @@ EXCAPLAN_INLINE void ExcavationOptions::check() const {
     detail::raise("ExcavationOptions: terrain_spacing must be at least 1 mm");
   goal.check();
   pass.check();
+  layer_force.check();
 }
 
 EXCAPLAN_INLINE double ExcavationResult::total_volume() const {
@@ -120,18 +122,27 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   const int pass_limit = options.passes > 0 ? options.passes : options.max_auto_passes;
   int small_passes = 0;
   std::vector<PassWindow> avoid;  // windows whose plans failed, set aside until a pass succeeds
+  const SoilModel site_soil(options.plant.parameters.soil, model.parameters());
+  std::optional<HeightProfile> depth_cap;  // this pass's force-limited layer depth
+  const HeightProfile* cap = nullptr;
   double t = 0.0;
   bool done = false;
   for (int pass = 1; pass <= pass_limit && !done; ++pass) {
     PassResult r;
     r.start_time = t;
     Terrain pass_terrain;
+    if (options.force_limited_layers && options.pass_planning) {
+      depth_cap = force_limited_layer_depth(model, site_soil, plant.terrain(), region.x_min, region.x_max,
+                                            options.pass.layer_depth, options.layer_force);
+      cap = &*depth_cap;
+    }
     if (!options.pass_planning) {
       pass_terrain = pass == 1 ? region : detail::whole_region(plant.terrain(), region, options.pass.spacing);
       r.window.x_lo = region.x_min;
       r.window.x_hi = region.x_max;
       r.window.layer_depth = std::numeric_limits<double>::infinity();
-    } else if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, r.window, pass_terrain)) {
+    } else if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, r.window, pass_terrain, {},
+                               cap)) {
       // Nothing thicker than done_tolerance is left above the goal; only over-digging can
       // still put the grade out of tolerance, and no pass can fill it.
       const GoalGap gap = goal_gap(plant.terrain(), result.goal);
@@ -160,7 +171,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     // coarser, smoother one when the plan failed.
     const auto replan = [&](const PassPlannerOptions& po) {
       PassWindow w;
-      if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, avoid)) return;
+      if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, avoid, cap)) return;
       task.terrain = pass_terrain;
       global::GlobalPlan again = planner.plan(task, options.backend);
       r.plan_time += again.plan_time;
@@ -193,7 +204,8 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       for (int k = 0; k < options.window_retries && !succeeded(r.plan); ++k) {
         avoid.push_back(r.window);
         PassWindow w;
-        if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, w, pass_terrain, avoid)) break;
+        if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, w, pass_terrain, avoid, cap))
+          break;
         task.terrain = pass_terrain;
         global::GlobalPlan again = planner.plan(task, options.backend);
         r.plan_time += again.plan_time;

@@ -42,7 +42,7 @@ struct PassPlannerOptions {
 /// @brief One pass's window.
 struct PassWindow {
   double x_lo = 0.0, x_hi = 0.0;  ///< the pass's dig region, m
-  double layer_depth = 0.0;       ///< its layer cap, m
+  double layer_depth = 0.0;       ///< its layer cap, m (the smallest over the window)
   bool grading = false;           ///< the floor is the goal over the whole window
   double area = 0.0;              ///< ∫ (ground − floor) dx over the window, m² (× width: m³)
 };
@@ -53,11 +53,13 @@ struct PassWindow {
 ///        both as height fields over the window.
 /// @param capacity_area the bucket's V_max divided by its width, m²
 /// @param avoid windows not to dig now (their plans failed): their material is left for later
+/// @param depth_cap where given, a layer is at most depth_cap->height(x) thick at x (as well as
+///        layer_depth): force_limited_layer_depth() of sim/layer_depth.hpp
 /// @return false (and leaves `window` and `terrain` alone) when no soil thicker than
 ///         done_tolerance is left above the goal outside `avoid`.
 bool plan_next_pass(const HeightProfile& ground, const ExcavationGoal& goal, double capacity_area,
                     const PassPlannerOptions& options, PassWindow& window, Terrain& terrain,
-                    const std::vector<PassWindow>& avoid = {});
+                    const std::vector<PassWindow>& avoid = {}, const HeightProfile* depth_cap = nullptr);
 
 }  // namespace excaplan
 

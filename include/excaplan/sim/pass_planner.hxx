@@ -34,7 +34,7 @@ EXCAPLAN_INLINE void PassPlannerOptions::check() const {
 
 EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const ExcavationGoal& goal, double capacity_area,
                                     const PassPlannerOptions& o, PassWindow& window, Terrain& terrain,
-                                    const std::vector<PassWindow>& avoid) {
+                                    const std::vector<PassWindow>& avoid, const HeightProfile* depth_cap) {
   o.check();
   if (!(std::isfinite(capacity_area) && capacity_area > 0.0))
     detail::raise("plan_next_pass: capacity_area must be positive");
@@ -54,6 +54,7 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   if (r_max <= o.done_tolerance) return false;
   const double dx = xs[1] - xs[0];
   const double d = o.layer_depth;
+  const auto cap = [&](double x) { return depth_cap != nullptr ? std::min(d, depth_cap->height(x)) : d; };
 
   // The window starts at the far end of the top layer (material within half a layer of the
   // thickest) and grows toward the cabin until it holds a bucket.
@@ -66,7 +67,7 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   double area = 0.0;
   for (std::ptrdiff_t k = far; k >= 0; --k) {
     lo = k;
-    area += std::min(rs[size_t(k)], d) * dx;
+    area += std::min(rs[size_t(k)], cap(xs[size_t(k)])) * dx;
     if (area >= o.fill * capacity_area || xs[size_t(far)] - xs[size_t(k)] >= longest) break;
   }
   // The window reaches back over the ground already cut, so that the dive into the layer
@@ -78,14 +79,17 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
     if (hi + 1 < std::ptrdiff_t(xs.size())) ++hi;
     else --lo;
   }
-  double thickest = 0.0;
-  for (std::ptrdiff_t k = lo; k <= hi; ++k) thickest = std::max(thickest, rs[size_t(k)]);
+  double thickest = 0.0, thinnest_cap = d;
+  for (std::ptrdiff_t k = lo; k <= hi; ++k) {
+    thickest = std::max(thickest, rs[size_t(k)]);
+    thinnest_cap = std::min(thinnest_cap, cap(xs[size_t(k)]));
+  }
 
   PassWindow w;
   w.x_lo = xs[size_t(lo)];
   w.x_hi = xs[size_t(hi)];
   w.grading = thickest <= o.grading_depth + o.floor_margin;
-  w.layer_depth = w.grading ? thickest + o.done_tolerance : d;
+  w.layer_depth = w.grading ? std::min(thickest + o.done_tolerance, thinnest_cap) : thinnest_cap;
 
   const Eigen::Index cells = std::max<Eigen::Index>(1, Eigen::Index(std::ceil((w.x_hi - w.x_lo) / o.spacing - 1e-9)));
   const double h = (w.x_hi - w.x_lo) / double(cells);
@@ -95,7 +99,8 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
     s(i) = ground.height(xi);
     // At least 1 mm below the ground, so that the floor stays under the surface between knots.
     const double floor = goal.height(xi) + (w.grading ? o.grading_margin : o.floor_margin);
-    f(i) = std::min(std::max(floor, s(i) - w.layer_depth), s(i) - 1e-3);
+    const double layer = w.grading ? std::min(thickest + o.done_tolerance, cap(xi)) : cap(xi);
+    f(i) = std::min(std::max(floor, s(i) - layer), s(i) - 1e-3);
   }
   const HeightField surface(w.x_lo, h, s, "pass surface");
   for (int attempt = 0;; ++attempt) {

@@ -1,0 +1,88 @@
+#pragma once
+/// @file layer_depth.hxx
+/// @brief Definitions of layer_depth.hpp.
+#include "excaplan/sim/layer_depth.hpp"
+
+#include "excaplan/model/kinematics.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace excaplan {
+
+EXCAPLAN_INLINE void LayerDepthOptions::check() const {
+  if (!(force_fraction > 0.0 && force_fraction <= 1.0))
+    detail::raise("LayerDepthOptions: force_fraction must lie in (0, 1]");
+  if (!(std::isfinite(min_depth) && min_depth > 0.0)) detail::raise("LayerDepthOptions: min_depth must be positive");
+  if (!(std::isfinite(spacing) && spacing > 0.0)) detail::raise("LayerDepthOptions: spacing must be positive");
+  if (!(rake >= 0.0 && rake < M_PI / 2)) detail::raise("LayerDepthOptions: rake must lie in [0, pi/2) rad");
+  if (bisections < 1 || bisections > 60) detail::raise("LayerDepthOptions: bisections must lie in [1, 60]");
+}
+
+EXCAPLAN_INLINE double static_force_usage(const Model& model, const SoilModel& soil, const Eigen::Vector4d& q_theta,
+                                          double depth, double payload_volume) {
+  const Eigen::Vector4d q_L = model.cylinder_lengths(q_theta);
+  const Eigen::Vector4d zero = Eigen::Vector4d::Zero();
+  const Eigen::Vector4d u_gravity =
+      model.cylinder_dynamics().inverse_dynamics(q_L, zero, zero, model.payload_mass(payload_volume));
+  const double rho = soil.clamp_rake(soil.rake_angle(q_theta));
+  const FeeResult fee = soil.resistance(depth, rho, soil.surcharge(payload_volume));
+  const Eigen::Vector2d force = fee.resistance * soil.force_direction(rho);
+  // What the soil does to the joints, J_xz^T F, the cylinders must hold: u = u_g - J_L^T tau.
+  const Eigen::Vector4d tau = tip_jacobian(model.geometry(), q_theta).topRows<2>().transpose() * force;
+  const Eigen::Vector4d u = u_gravity - model.linkage().evaluate_lengths(q_L).dtheta_dL().cwiseProduct(tau);
+  const Limits& limits = model.limits();
+  double usage = 0.0;
+  for (int j = 1; j < 4; ++j)
+    usage = std::max(usage, u(j) >= 0.0 ? u(j) / limits.force_max(j) : u(j) / limits.force_min(j));
+  return usage;
+}
+
+EXCAPLAN_INLINE HeightProfile force_limited_layer_depth(const Model& model, const SoilModel& soil,
+                                                        const HeightProfile& ground, double x_min, double x_max,
+                                                        double max_depth, const LayerDepthOptions& o) {
+  o.check();
+  if (!(std::isfinite(x_min) && std::isfinite(x_max) && x_max > x_min))
+    detail::raise("force_limited_layer_depth: x_max must exceed x_min");
+  if (!(std::isfinite(max_depth) && max_depth > 0.0))
+    detail::raise("force_limited_layer_depth: max_depth must be positive");
+  const double v_max = model.parameters().bucket_capacity.volume_max;
+  // The bottom line is fixed in the bucket: its inclination is ± the tip pose's angle plus a
+  // constant (the sign is the convention of the angle), found from two poses.
+  const Eigen::Vector4d q_a(0.0, -0.5, 1.5, -0.5), q_b(0.0, -0.5, 1.5, -0.4);
+  const double sign = (soil.rake_angle(q_b) - soil.rake_angle(q_a)) / (model.tip_pose(q_b)(2) - model.tip_pose(q_a)(2));
+  const double s = sign >= 0.0 ? 1.0 : -1.0;
+  const double theta = s * (o.rake - soil.rake_angle(q_a)) + model.tip_pose(q_a)(2);
+  const double top = std::max(max_depth, o.min_depth);
+  const auto usage_at = [&](double x, double depth, bool& reached) {
+    const InverseKinematicsResult ik = model.inverse_kinematics(Eigen::Vector3d(x, ground.height(x) - depth, theta), 0.0);
+    reached = ik.ok();
+    return reached ? static_force_usage(model, soil, ik.q_theta, depth, v_max) : 0.0;
+  };
+  const Eigen::Index cells = std::max<Eigen::Index>(1, Eigen::Index(std::ceil((x_max - x_min) / o.spacing - 1e-9)));
+  const double h = (x_max - x_min) / double(cells);
+  Eigen::VectorXd depth(cells + 1);
+  for (Eigen::Index i = 0; i <= cells; ++i) {
+    const double x = x_min + h * double(i);
+    bool reached = false;
+    const double deepest = usage_at(x, top, reached);
+    if (!reached || deepest <= o.force_fraction) {
+      depth(i) = top;  // out of the pose search's reach the reach limits decide instead
+      continue;
+    }
+    double lo = o.min_depth, hi = top;
+    if (usage_at(x, lo, reached) > o.force_fraction || !reached) {
+      depth(i) = o.min_depth;
+      continue;
+    }
+    for (int k = 0; k < o.bisections; ++k) {
+      const double mid = 0.5 * (lo + hi);
+      const double u = usage_at(x, mid, reached);
+      (reached && u <= o.force_fraction ? lo : hi) = mid;
+    }
+    depth(i) = lo;
+  }
+  return HeightProfile(x_min, h, depth);
+}
+
+}  // namespace excaplan
