@@ -5,6 +5,7 @@
 //
 //   excaplan_sweep --count N --out DIR [--seed S] [--jobs J] [--shard K/M] [--passes P]
 //                  [--timeout SEC] [--backend ipopt|nlopt] [--mpc-budget-ms B]
+//                  [--layer-force-fraction F]
 //   excaplan_sweep --merge DIR... --out DIR
 //
 // --shard K/M runs the indices i < N with i % M == K − 1 (K from 1, as Slurm array ids), so M
@@ -258,6 +259,7 @@ struct WorkerSettings {
   int passes = 1;
   std::string backend = "ipopt";
   double budget_ms = -1.0;
+  double layer_force = -1.0;  // < 0: the default; 0: layers not limited by force
 };
 
 /// The worker: loads the scenario file as excaplan_sim does, runs it with excaplan_sim's
@@ -277,6 +279,8 @@ int run_worker(const std::string& scenario_path, const std::string& result_path,
     options.loop.local.horizon = scenario.sim.horizon;
     options.loop.log_every = 1;  // chatter is counted on every plant step
     if (w.budget_ms >= 0.0) options.loop.local.max_time = 1e-3 * w.budget_ms;
+    if (w.layer_force == 0.0) options.force_limited_layers = false;
+    if (w.layer_force > 0.0) options.layer_force.force_fraction = w.layer_force;
     const ExcavationResult run = simulate_excavation(model, scenario.task, options);
     const ClosedLoopStats& st = run.stats;
     r["status"] = to_string(run.status);
@@ -475,6 +479,7 @@ std::uint64_t parse_seed(const std::string& text) {
 void usage(std::ostream& os) {
   os << "usage: excaplan_sweep --count N --out DIR [--seed S] [--jobs J] [--shard K/M] [--passes P]\n"
         "                      [--timeout SEC] [--backend ipopt|nlopt] [--mpc-budget-ms B]\n"
+        "                      [--layer-force-fraction F]\n"
         "       excaplan_sweep --merge DIR... --out DIR\n";
 }
 
@@ -513,6 +518,7 @@ int sweep(long count, std::uint64_t seed, int jobs, long shard_k, long shard_m, 
     std::vector<std::string> args = {"/proc/self/exe", "--worker-scenario", work(i, ".json"), "--worker-result",
                                      work(i, ".row"), "--passes", std::to_string(w.passes), "--backend", w.backend};
     if (w.budget_ms >= 0.0) args.insert(args.end(), {"--mpc-budget-ms", number(w.budget_ms)});
+    if (w.layer_force >= 0.0) args.insert(args.end(), {"--layer-force-fraction", number(w.layer_force)});
     std::vector<char*> argv;
     for (std::string& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -685,7 +691,7 @@ int main(int argc, char** argv) {
   cli::program_name() = "excaplan_sweep";
   long count = 0, shard_k = 1, shard_m = 1, jobs = 1, passes = 1;
   std::uint64_t seed = 1;
-  double timeout_s = 900.0, budget_ms = -1.0;
+  double timeout_s = 900.0, budget_ms = -1.0, layer_force = -1.0;
   std::string out_dir, backend = "ipopt", worker_scenario, worker_result;
   std::vector<std::string> merge_dirs;
   bool merging = false, have_count = false;
@@ -714,6 +720,9 @@ int main(int argc, char** argv) {
       backend = value();
     } else if (arg == "--mpc-budget-ms") {
       budget_ms = non_negative_number(arg, value(), false);
+    } else if (arg == "--layer-force-fraction") {  // 0: layers not limited by the soil's force
+      layer_force = non_negative_number(arg, value(), false);
+      if (layer_force > 1.0) cli::fail("--layer-force-fraction takes a fraction in [0, 1] (0: off), not " + number(layer_force));
     } else if (arg == "--shard") {
       const std::string text = value();
       const std::size_t slash = text.find('/');
@@ -748,13 +757,15 @@ int main(int argc, char** argv) {
   w.passes = int(passes);
   w.backend = backend;
   w.budget_ms = budget_ms;
+  w.layer_force = layer_force;
   if (!worker_scenario.empty() || !worker_result.empty()) {
     if (worker_scenario.empty() || worker_result.empty()) cli::fail("--worker-scenario and --worker-result go together");
     return run_worker(worker_scenario, worker_result, w);
   }
   if (out_dir.empty()) cli::fail("--out DIR is required");
   if (merging) {
-    for (const char* o : {"--count", "--seed", "--jobs", "--shard", "--passes", "--timeout", "--backend", "--mpc-budget-ms"})
+    for (const char* o : {"--count", "--seed", "--jobs", "--shard", "--passes", "--timeout", "--backend", "--mpc-budget-ms",
+                          "--layer-force-fraction"})
       if (given.count(o)) cli::fail(std::string("--merge takes only --out, not ") + o);
     for (const std::string& d : merge_dirs)
       if (cli::as_prefix(d) == cli::as_prefix(out_dir)) cli::fail("--merge: the output directory is one of the inputs");

@@ -191,6 +191,8 @@ if(EXCAPLAN_BUILD_TESTS)
   excaplan_sweep_bad_argument(shard "--shard takes K/M with 1 <= K <= M" --count 3 --shard 3/2 --out ${_bad})
   excaplan_sweep_bad_argument(timeout "--timeout takes a number > 0" --count 3 --timeout 0 --out ${_bad})
   excaplan_sweep_bad_argument(backend "unknown NLP back end 'snopt'" --count 3 --backend snopt --out ${_bad})
+  excaplan_sweep_bad_argument(layer_force "--layer-force-fraction takes a fraction in .0, 1. .0: off., not 2" --count 3
+                              --layer-force-fraction 2 --out ${_bad})
   excaplan_sweep_bad_argument(unknown "unknown argument '--frobnicate'" --count 3 --frobnicate --out ${_bad})
   excaplan_sweep_bad_argument(merge_empty "--merge needs at least one sweep directory" --merge --out ${_bad})
   excaplan_sweep_bad_argument(merge_count "--merge takes only --out, not --count" --merge ${_bad}/a --count 3 --out ${_bad})
