@@ -17,7 +17,7 @@
 #include "excaplan/global/global_planner.hpp"
 #include "excaplan/io/json.hpp"
 #include "excaplan/io/scenario_json.hpp"
-#include "excaplan/nlp/solve.hpp"
+#include "excaplan/global/backends.hpp"
 
 #include <iostream>
 #include <limits>

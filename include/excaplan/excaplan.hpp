@@ -26,6 +26,7 @@
 #include "excaplan/nlp/problem.hpp"
 #include "excaplan/nlp/solve.hpp"
 
+#include "excaplan/global/backends.hpp"
 #include "excaplan/global/global_planner.hpp"
 
 #include "excaplan/solver/al_ddp.hpp"
@@ -41,7 +42,9 @@
 #include "excaplan/sim/closed_loop.hpp"
 #include "excaplan/sim/excavation.hpp"
 #include "excaplan/sim/excavation_goal.hpp"
+#include "excaplan/sim/layer_depth.hpp"
 #include "excaplan/sim/pass_planner.hpp"
 #include "excaplan/sim/plant.hpp"
+#include "excaplan/sim/plant_parameters.hpp"
 #include "excaplan/sim/pump_limit.hpp"
 #include "excaplan/sim/scenario_generator.hpp"

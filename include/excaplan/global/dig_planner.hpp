@@ -8,7 +8,7 @@
 #include "excaplan/env/terrain.hpp"
 #include "excaplan/global/dig_problem.hpp"
 #include "excaplan/model/model.hpp"
-#include "excaplan/nlp/solve.hpp"
+#include "excaplan/global/backends.hpp"
 #include "excaplan/nlp/status.hpp"
 
 #include <Eigen/Core>

@@ -40,7 +40,7 @@
 #include "excaplan/global/transfer_options.hpp"
 #include "excaplan/global/transfer_planner.hpp"
 #include "excaplan/model/model.hpp"
-#include "excaplan/nlp/solve.hpp"
+#include "excaplan/global/backends.hpp"
 #include "excaplan/nlp/status.hpp"
 #include "excaplan/trajectory/global_trajectory.hpp"
 #include "excaplan/trajectory/waypoint_timing.hpp"

@@ -6,7 +6,7 @@
 #include "excaplan/common.hpp"
 #include "excaplan/global/transfer_options.hpp"
 #include "excaplan/model/model.hpp"
-#include "excaplan/nlp/solve.hpp"
+#include "excaplan/global/backends.hpp"
 
 namespace excaplan::global {
 

@@ -59,11 +59,4 @@ Result solve(Problem& problem, Backend backend, const Options& options = {}) noe
 
 #if EXCAPLAN_HEADER_ONLY
 #include "excaplan/nlp/solve.hxx"
-// Header-only: a translation unit that links a component also registers its back end.
-#if defined(EXCAPLAN_HAS_IPOPT)
-#include "excaplan/ipopt/ipopt_solver.hpp"
-#endif
-#if defined(EXCAPLAN_HAS_NLOPT)
-#include "excaplan/nlopt/nlopt_solver.hpp"
-#endif
 #endif
