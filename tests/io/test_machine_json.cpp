@@ -131,6 +131,26 @@ TEST_CASE("a mistyped or unknown key is an error naming the key", "[io][errors]"
   CHECK_THROWS_WITH(io::load_machine("/no/such/machine.json"), Catch::Contains("cannot open"));
 }
 
+TEST_CASE("a bad machine file's error names the file and the key", "[io][errors]") {
+  const std::string path = std::string(EXCAPLAN_BINARY_DIR) + "/bad_machine_names_file.json";
+  const auto write = [&](const Json& j) {
+    std::ofstream out(path);
+    REQUIRE(out);
+    out << j.dump(2) << '\n';
+  };
+  Json j = default_json();
+  j["limits"]["power_max"] = -1.0;
+  write(j);
+  CHECK_THROWS_WITH(io::load_machine(path), Catch::StartsWith("excaplan: machine file '" + path + "': ") &&
+                                                Catch::Contains("power_max") && !Catch::Contains("excaplan: excaplan"));
+  j = default_json();
+  j["soil"]["cohesion"] = "sticky";
+  write(j);
+  CHECK_THROWS_WITH(io::load_plant_parameters(path),
+                    Catch::StartsWith("excaplan: machine file '" + path + "': ") && Catch::Contains("'soil.cohesion'"));
+  std::remove(path.c_str());
+}
+
 TEST_CASE("impossible values are rejected", "[io][errors][parameters]") {
   Json j = default_json();
   j["inertia"]["boom"]["mass"] = -2400.0;
