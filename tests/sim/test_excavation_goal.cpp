@@ -183,6 +183,14 @@ TEST_CASE("pass planner: a window set aside is not dug, the soil elsewhere is", 
   PassWindow none;
   Terrain unused;
   CHECK_FALSE(plan_next_pass(ground, g, capacity_area, o, none, unused, {all}));
+  // A depth cap thinner than the layer makes the floor follow it; a bad one is an error.
+  const HeightProfile thin(0.0, 0.5, Eigen::VectorXd::Constant(25, 0.2));
+  PassWindow capped;
+  REQUIRE(plan_next_pass(ground, g, capacity_area, o, capped, t, {}, &thin));
+  CHECK(capped.layer_depth == Approx(0.2));
+  for (double x = capped.x_lo; x <= capped.x_hi; x += 0.05) CHECK(t.target.value(x) >= -0.2 - 0.02);
+  const HeightProfile bad(0.0, 0.5, Eigen::VectorXd::Constant(25, -0.2));
+  CHECK_THROWS_WITH(plan_next_pass(ground, g, capacity_area, o, capped, t, {}, &bad), Catch::Contains("depth_cap"));
 }
 
 TEST_CASE("excavation: a shallow trench dug pass after pass to the end", "[excavation][multipass]") {

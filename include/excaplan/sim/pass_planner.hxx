@@ -38,6 +38,8 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   o.check();
   if (!(std::isfinite(capacity_area) && capacity_area > 0.0))
     detail::raise("plan_next_pass: capacity_area must be positive");
+  if (depth_cap != nullptr && !(depth_cap->heights().allFinite() && depth_cap->heights().minCoeff() > 0.0))
+    detail::raise("plan_next_pass: depth_cap must be finite and positive");
   // Material above the goal on the goal's nodes inside the region.
   std::vector<double> xs, rs;
   for (Eigen::Index i = 0; i < goal.goal.size(); ++i) {
