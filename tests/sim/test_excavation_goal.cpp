@@ -282,4 +282,13 @@ TEST_CASE("excavation: a window whose plans fail gives way to others before plan
   REQUIRE(at_once.passes.size() == 1);
   CHECK(at_once.passes.front().replans == 2);
   CHECK_THAT(at_once.message, !Catch::Contains("windows tried"));
+  // The layer is sized by the soil the job is told: a surveyed hard clay thins it.
+  CHECK(at_once.passes.front().window.layer_depth == Approx(options.pass.layer_depth));
+  Soil clay{};
+  clay.cohesion = 100000.0;
+  options.planning_soil = clay;
+  const ExcavationResult told = simulate_excavation(m, task, options);
+  REQUIRE(told.passes.size() == 1);
+  CHECK(told.passes.front().window.layer_depth < 0.8 * options.pass.layer_depth);
+  CHECK(told.passes.front().window.layer_depth >= options.layer_force.min_depth);
 }

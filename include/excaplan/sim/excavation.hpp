@@ -16,6 +16,7 @@
 #include "excaplan/sim/plant.hpp"
 
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -58,10 +59,13 @@ struct ExcavationOptions {
   /// When a window's plans fail, the pass tries up to this many other windows (the failed ones
   /// set aside until a pass succeeds) before it reports plan_failed.
   int window_retries = 2;
-  /// Each pass's layer is at most as deep as the earthmoving equation, with the site's soil
-  /// (plant.parameters.soil), lets the cylinders hold at a digging pose (sim/layer_depth.hpp).
+  /// Each pass's layer is at most as deep as the earthmoving equation, with the site's soil,
+  /// lets the cylinders hold at a digging pose (sim/layer_depth.hpp).
   bool force_limited_layers = true;
   LayerDepthOptions layer_force{};
+  /// The soil the pass planner assumes, as a site survey would give it; unset: the plant's own
+  /// (plant.parameters.soil), which is exact knowledge of the simulated truth.
+  std::optional<Soil> planning_soil;
   double terrain_spacing = 0.02;    ///< grid of the plant's height profile, m
   bool keep_log = true;             ///< keep every ClosedLoopSample (one per log_every plant steps)
 

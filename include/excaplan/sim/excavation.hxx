@@ -122,7 +122,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   const int pass_limit = options.passes > 0 ? options.passes : options.max_auto_passes;
   int small_passes = 0;
   std::vector<PassWindow> avoid;  // windows whose plans failed, set aside until a pass succeeds
-  const SoilModel site_soil(options.plant.parameters.soil, model.parameters());
+  const SoilModel site_soil(options.planning_soil.value_or(options.plant.parameters.soil), model.parameters());
   std::optional<HeightProfile> depth_cap;  // this pass's force-limited layer depth
   const HeightProfile* cap = nullptr;
   double t = 0.0;

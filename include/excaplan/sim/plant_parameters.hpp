@@ -3,7 +3,9 @@
 /// @brief PlantParameters: what the simulated plant knows and a Model does not, the cylinder
 ///        friction (a property of the plant's cylinders) and the soil (a property of the site).
 ///        The planners and the observer take a Model, built from MachineParameters, which
-///        holds neither; only the plant (PlantOptions::parameters) reads these. Machine files
+///        holds neither; the plant (PlantOptions::parameters) reads these, and a multi-pass job
+///        sizes its layers by the soil unless given another (ExcavationOptions::planning_soil).
+///        Machine files
 ///        carry them in their "friction" and "soil" sections (io::load_plant_parameters);
 ///        docs/plant.md, What the plant knows.
 
