@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 
 #include <cmath>
+#include <exception>
 #include <fstream>
 #include <initializer_list>
 #include <string>
@@ -93,6 +94,16 @@ class JsonReader {
   const Json& j_;
   std::string path_;
 };
+
+namespace detail {
+/// Strips the "excaplan: " prefix of a message, to nest it in another.
+inline std::string bare_message(const std::exception& e) {
+  std::string m = e.what();
+  const std::string prefix = "excaplan: ";
+  if (m.compare(0, prefix.size(), prefix) == 0) m.erase(0, prefix.size());
+  return m;
+}
+}  // namespace detail
 
 /// Parses a JSON file; a missing file or a syntax error names the file.
 inline Json read_json_file(const std::string& path) {

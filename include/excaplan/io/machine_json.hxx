@@ -190,21 +190,13 @@ EXCAPLAN_INLINE Json machine_to_json(const MachineParameters& m, const PlantPara
   return j;
 }
 
-namespace detail {
-/// Re-raises a reader's error with the file it came from.
-[[noreturn]] inline void raise_in_file(const std::string& path, const excaplan::invalid_argument& e) {
-  const std::string what = e.what(), prefix = "excaplan: ";
-  excaplan::detail::raise("machine file '" + path + "': " + (what.rfind(prefix, 0) == 0 ? what.substr(prefix.size()) : what));
-}
-}  // namespace detail
-
 EXCAPLAN_INLINE MachineParameters load_machine(const std::string& path_or_name) {
   if (path_or_name == "hx300l_class") return hx300l_class();
   const Json j = read_json_file(path_or_name);
   try {
     return machine_from_json(j);
   } catch (const excaplan::invalid_argument& e) {
-    detail::raise_in_file(path_or_name, e);
+    excaplan::detail::raise("machine file '" + path_or_name + "': " + detail::bare_message(e));
   }
 }
 
@@ -214,7 +206,7 @@ EXCAPLAN_INLINE PlantParameters load_plant_parameters(const std::string& path_or
   try {
     return plant_parameters_from_json(j);
   } catch (const excaplan::invalid_argument& e) {
-    detail::raise_in_file(path_or_name, e);
+    excaplan::detail::raise("machine file '" + path_or_name + "': " + detail::bare_message(e));
   }
 }
 

@@ -26,14 +26,6 @@ namespace excaplan::io {
 
 namespace detail {
 
-/// Strips the "excaplan: " prefix of a message, to nest it in another.
-EXCAPLAN_INLINE std::string bare_message(const std::exception& e) {
-  std::string m = e.what();
-  const std::string prefix = "excaplan: ";
-  if (m.compare(0, prefix.size(), prefix) == 0) m.erase(0, prefix.size());
-  return m;
-}
-
 EXCAPLAN_INLINE std::string parent_directory(const std::string& path) {
   const std::size_t slash = path.find_last_of('/');
   return slash == std::string::npos ? std::string() : path.substr(0, slash + 1);
