@@ -124,18 +124,16 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   std::vector<PassWindow> avoid;  // windows whose plans failed, set aside until a pass succeeds
   const SoilModel site_soil(options.planning_soil.value_or(options.plant.parameters.soil), model.parameters());
   std::optional<HeightProfile> depth_cap;  // this pass's force-limited layer depth
-  const HeightProfile* cap = nullptr;
   double t = 0.0;
   bool done = false;
   for (int pass = 1; pass <= pass_limit && !done; ++pass) {
     PassResult r;
     r.start_time = t;
     Terrain pass_terrain;
-    if (options.force_limited_layers && options.pass_planning) {
+    if (options.force_limited_layers && options.pass_planning)
       depth_cap = force_limited_layer_depth(model, site_soil, plant.terrain(), region.x_min, region.x_max,
                                             options.pass.layer_depth, options.layer_force);
-      cap = &*depth_cap;
-    }
+    const HeightProfile* cap = depth_cap ? &*depth_cap : nullptr;
     if (!options.pass_planning) {
       pass_terrain = pass == 1 ? region : detail::whole_region(plant.terrain(), region, options.pass.spacing);
       r.window.x_lo = region.x_min;

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace excaplan {
 
@@ -50,35 +51,33 @@ EXCAPLAN_INLINE HeightProfile force_limited_layer_depth(const Model& model, cons
   // The bottom line is fixed in the bucket: its inclination is ± the tip pose's angle plus a
   // constant (the sign is the convention of the angle), found from two poses.
   const Eigen::Vector4d q_a(0.0, -0.5, 1.5, -0.5), q_b(0.0, -0.5, 1.5, -0.4);
-  const double sign = (soil.rake_angle(q_b) - soil.rake_angle(q_a)) / (model.tip_pose(q_b)(2) - model.tip_pose(q_a)(2));
-  const double s = sign >= 0.0 ? 1.0 : -1.0;
+  const double slope = (soil.rake_angle(q_b) - soil.rake_angle(q_a)) / (model.tip_pose(q_b)(2) - model.tip_pose(q_a)(2));
+  const double s = slope >= 0.0 ? 1.0 : -1.0;
   const double theta = s * (o.rake - soil.rake_angle(q_a)) + model.tip_pose(q_a)(2);
   const double top = std::max(max_depth, o.min_depth);
-  const auto usage_at = [&](double x, double depth, bool& reached) {
+  const double unreached = std::numeric_limits<double>::infinity();
+  const auto usage_at = [&](double x, double depth) {
     const InverseKinematicsResult ik = model.inverse_kinematics(Eigen::Vector3d(x, ground.height(x) - depth, theta), 0.0);
-    reached = ik.ok();
-    return reached ? static_force_usage(model, soil, ik.q_theta, depth, v_max) : 0.0;
+    return ik.ok() ? static_force_usage(model, soil, ik.q_theta, depth, v_max) : unreached;
   };
   const Eigen::Index cells = std::max<Eigen::Index>(1, Eigen::Index(std::ceil((x_max - x_min) / o.spacing - 1e-9)));
   const double h = (x_max - x_min) / double(cells);
   Eigen::VectorXd depth(cells + 1);
   for (Eigen::Index i = 0; i <= cells; ++i) {
     const double x = x_min + h * double(i);
-    bool reached = false;
-    const double deepest = usage_at(x, top, reached);
-    if (!reached || deepest <= o.force_fraction) {
+    const double deepest = usage_at(x, top);
+    if (deepest == unreached || deepest <= o.force_fraction) {
       depth(i) = top;  // out of the pose search's reach the reach limits decide instead
       continue;
     }
     double lo = o.min_depth, hi = top;
-    if (usage_at(x, lo, reached) > o.force_fraction || !reached) {
+    if (usage_at(x, lo) > o.force_fraction) {  // an unreached pose counts as overloaded
       depth(i) = o.min_depth;
       continue;
     }
     for (int k = 0; k < o.bisections; ++k) {
       const double mid = 0.5 * (lo + hi);
-      const double u = usage_at(x, mid, reached);
-      (reached && u <= o.force_fraction ? lo : hi) = mid;
+      (usage_at(x, mid) <= o.force_fraction ? lo : hi) = mid;
     }
     depth(i) = lo;
   }

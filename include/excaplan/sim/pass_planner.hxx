@@ -81,17 +81,17 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
     if (hi + 1 < std::ptrdiff_t(xs.size())) ++hi;
     else --lo;
   }
-  double thickest = 0.0, thinnest_cap = d;
-  for (std::ptrdiff_t k = lo; k <= hi; ++k) {
-    thickest = std::max(thickest, rs[size_t(k)]);
-    thinnest_cap = std::min(thinnest_cap, cap(xs[size_t(k)]));
-  }
+  double thickest = 0.0;
+  for (std::ptrdiff_t k = lo; k <= hi; ++k) thickest = std::max(thickest, rs[size_t(k)]);
 
   PassWindow w;
   w.x_lo = xs[size_t(lo)];
   w.x_hi = xs[size_t(hi)];
   w.grading = thickest <= o.grading_depth + o.floor_margin;
-  w.layer_depth = w.grading ? std::min(thickest + o.done_tolerance, thinnest_cap) : thinnest_cap;
+  // The grading pass cuts its whole material, every other pass a layer; both within the cap.
+  const auto layer = [&](double x) { return w.grading ? std::min(thickest + o.done_tolerance, cap(x)) : cap(x); };
+  w.layer_depth = d;
+  for (std::ptrdiff_t k = lo; k <= hi; ++k) w.layer_depth = std::min(w.layer_depth, layer(xs[size_t(k)]));
 
   const Eigen::Index cells = std::max<Eigen::Index>(1, Eigen::Index(std::ceil((w.x_hi - w.x_lo) / o.spacing - 1e-9)));
   const double h = (w.x_hi - w.x_lo) / double(cells);
@@ -101,8 +101,7 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
     s(i) = ground.height(xi);
     // At least 1 mm below the ground, so that the floor stays under the surface between knots.
     const double floor = goal.height(xi) + (w.grading ? o.grading_margin : o.floor_margin);
-    const double layer = w.grading ? std::min(thickest + o.done_tolerance, cap(xi)) : cap(xi);
-    f(i) = std::min(std::max(floor, s(i) - layer), s(i) - 1e-3);
+    f(i) = std::min(std::max(floor, s(i) - layer(xi)), s(i) - 1e-3);
   }
   const HeightField surface(w.x_lo, h, s, "pass surface");
   for (int attempt = 0;; ++attempt) {
