@@ -1,8 +1,21 @@
 include(Catch)
 
-# One Catch2 main, compiled once.
-add_library(excaplan_catch_main OBJECT support/catch_main.cpp)
-target_link_libraries(excaplan_catch_main PUBLIC Catch2::Catch2 excaplan_project_flags)
+# The Catch2 main and the suite's shared helpers, compiled once. The runner is compiled without
+# optimisation or sanitizers: it is Catch2's code, not the library's, and it was the slowest
+# object of the sanitized build (docs/build-time.md).
+add_library(excaplan_test_support OBJECT support/catch_main.cpp support/linear_algebra.cpp)
+target_include_directories(excaplan_test_support PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(excaplan_test_support PRIVATE excaplan_project_deps Catch2::Catch2 excaplan_project_flags)
+set_source_files_properties(support/catch_main.cpp PROPERTIES
+  COMPILE_OPTIONS "-O0;$<$<BOOL:${EXCAPLAN_SANITIZE}>:-fno-sanitize=all>")
+
+set(_test_defines EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" EXCAPLAN_BINARY_DIR="${PROJECT_BINARY_DIR}")
+target_compile_definitions(excaplan_test_support PRIVATE ${_test_defines})
+
+# Test files of one folder are compiled a few at a time in one translation unit: the suite's
+# compile time is template instantiation, and files of one area instantiate mostly the same
+# templates (docs/build-time.md). 1 compiles each file on its own.
+set(EXCAPLAN_UNITY_TESTS 2 CACHE STRING "Test files per translation unit (1: one each)")
 
 # Every folder tests/<area>/ with test_*.cpp files becomes one executable, excaplan_tests_<area>.
 # Files named test_*_json.cpp, *_ipopt.cpp, *_nlopt.cpp need the component of that name and are
@@ -17,11 +30,33 @@ foreach(area IN LISTS _areas)
     continue()
   endif()
   set(target excaplan_tests_${area})
-  add_executable(${target} ${_sources} $<TARGET_OBJECTS:excaplan_catch_main>)
+  add_executable(${target} ${_sources} $<TARGET_OBJECTS:excaplan_test_support>)
   target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(${target} PRIVATE excaplan_project_deps Catch2::Catch2 excaplan_project_flags)
-  target_compile_definitions(${target} PRIVATE
-    EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" EXCAPLAN_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  target_compile_definitions(${target} PRIVATE ${_test_defines})
+  if(EXCAPLAN_UNITY_TESTS GREATER 1)
+    # A file that configures Eigen before including it (its allocation and assertion hooks),
+    # replaces operator new, or checks what its includes reach on their own is its own unit.
+    set(_units "")
+    foreach(_source IN LISTS _sources)
+      file(STRINGS ${_source} _own_unit
+           REGEX "^#define (EIGEN_|eigen_)|allocation_counter[.]hpp|own translation unit")
+      if(NOT _own_unit)
+        list(APPEND _units ${_source})
+      endif()
+    endforeach()
+    # Round robin over the sorted files, so that neighbours (often the heaviest pair of an
+    # area) land in different units.
+    list(LENGTH _units _count)
+    math(EXPR _groups "(${_count} + ${EXCAPLAN_UNITY_TESTS} - 1) / ${EXCAPLAN_UNITY_TESTS}")
+    set(_index 0)
+    foreach(_source IN LISTS _units)
+      math(EXPR _group "${_index} % ${_groups}")
+      set_source_files_properties(${_source} PROPERTIES UNITY_GROUP ${area}_${_group})
+      math(EXPR _index "${_index} + 1")
+    endforeach()
+    set_target_properties(${target} PROPERTIES UNITY_BUILD ON UNITY_BUILD_MODE GROUP)
+  endif()
   catch_discover_tests(${target} TEST_PREFIX "${area}/" PROPERTIES LABELS ${area})
 endforeach()
 

@@ -4,6 +4,7 @@
 
 #include "excaplan/global/dig_planner.hpp"
 #include "excaplan/nlp/check.hpp"
+#include "global/global_fixtures.hpp"
 #include "support/model_fixtures.hpp"
 
 #include <catch2/catch.hpp>
@@ -22,7 +23,7 @@ namespace {
 
 constexpr double kShallow = -0.4, kDeep = -3.0;
 
-Terrain flat(double target) { return Terrain(Polynomial{0.0}, Polynomial{target}, 4.5, 9.5); }
+using excaplan::test::flat;
 
 // The dig's default 2 s wall-clock limit dropped: the plans end on their iteration budgets and
 // tolerances only, so that a loaded machine or the sanitizers cannot turn one into max_time.

@@ -5,6 +5,7 @@
 #include "excaplan/global/dig_problem.hpp"
 #include "excaplan/global/dig_waypoint.hpp"
 #include "excaplan/nlp/check.hpp"
+#include "global/global_fixtures.hpp"
 #include "support/finite_diff.hpp"
 #include "support/model_fixtures.hpp"
 
@@ -33,7 +34,7 @@ Eigen::Matrix<Ad, 5, 1> features_ad(const Model& model, const Eigen::Vector3d& L
   return y;
 }
 
-Terrain flat(double target) { return Terrain(Polynomial{0.0}, Polynomial{target}, 4.5, 9.5); }
+using excaplan::test::flat;
 
 Eigen::VectorXd random_point(const DigProblem& p, std::mt19937& rng) {
   const Limits& lim = p.model().limits();

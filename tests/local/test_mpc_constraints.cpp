@@ -4,8 +4,8 @@
 
 #include "local/mpc_fixtures.hpp"
 #include "support/finite_diff.hpp"
+#include "support/linear_algebra.hpp"
 
-#include <Eigen/Eigenvalues>
 
 #include <random>
 
@@ -184,8 +184,7 @@ TEST_CASE("Constraint curvature: exact for the flows, a PSD majorant for the pow
           1e-5 * (1.0 + cross.cwiseAbs().maxCoeff()));
     Eigen::Matrix<double, 12, 12> K;
     K << hxx, hux.transpose(), hux, huu;
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 12, 12>> es(K);
-    CHECK(es.eigenvalues().minCoeff() > -1e-9 * es.eigenvalues().cwiseAbs().maxCoeff());
+    CHECK(excaplan::test::min_symmetric_eigenvalue(K) > -1e-9 * K.norm());
   }
 }
 

@@ -4,8 +4,9 @@
 
 #include "local/mpc_fixtures.hpp"
 #include "support/finite_diff.hpp"
+#include "support/linear_algebra.hpp"
 
-#include <Eigen/Eigenvalues>
+#include <Eigen/Cholesky>
 
 #include <random>
 
@@ -65,10 +66,7 @@ TEST_CASE("The terminal weight P solves the discrete Riccati equation", "[local]
   const Eigen::Matrix<double, 8, 4>& B = p.B();
   const Eigen::Matrix<double, 8, 8> Q = p.Q(), P = p.P();
   const Eigen::Matrix4d R = p.R();
-  const Eigen::Matrix4d S = R + B.transpose() * P * B;
-  const Eigen::Matrix<double, 8, 8> res =
-      Q + A.transpose() * P * A - A.transpose() * P * B * S.inverse() * B.transpose() * P * A - P;
-  CHECK(res.norm() < 1e-9 * P.norm());
+  CHECK(excaplan::test::discrete_riccati_residual(A, B, Q, R, P).norm() < 1e-9 * P.norm());
   CHECK(P.isApprox(P.transpose()));
   CHECK(P.ldlt().isPositive());
   // Q, R as documented: 1/sigma^2 times cost_scale.

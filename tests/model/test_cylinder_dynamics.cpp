@@ -1,24 +1,16 @@
 #include "support/finite_diff.hpp"
+#include "support/linear_algebra.hpp"
 #include "support/model_fixtures.hpp"
 
-#include <Eigen/Eigenvalues>
 #include <catch2/catch.hpp>
 #include <unsupported/Eigen/AutoDiff>
 
 using namespace excaplan;
 
-namespace {
-// Every test case runs on the default machine and on the one with lateral centres of mass and
-// distinct principal inertias (model_fixtures.hpp), so that the lateral-COM terms reach the
-// cylinder-space dynamics and their AD and analytic derivatives too.
-const Model* g_machine = nullptr;
-const Model& machine() { return g_machine != nullptr ? *g_machine : excaplan::test::default_model(); }
-}  // namespace
-
-#define ON_BOTH_MACHINES()                                                                                      \
-  const int which_machine = GENERATE(0, 1);                                                                     \
-  g_machine = which_machine == 0 ? &excaplan::test::default_model() : &excaplan::test::lateral_com_model();     \
-  INFO("machine " << machine().parameters().name)
+// Every test case runs on the default machine and on the lateral-COM one (ON_BOTH_MACHINES,
+// model_fixtures.hpp), so that the lateral terms reach the cylinder-space dynamics and their AD
+// and analytic derivatives too.
+using excaplan::test::machine;
 
 TEST_CASE("M_L = J_L^T M_theta J_L is symmetric positive definite", "[cylinder_dynamics]") {
   ON_BOTH_MACHINES();
@@ -27,7 +19,7 @@ TEST_CASE("M_L = J_L^T M_theta J_L is symmetric positive definite", "[cylinder_d
   for (const Eigen::Vector4d& L : test::random_cylinder_lengths(300, 41)) {
     const auto t = cd.terms(L, test::random_velocity(rng, 0.3), 900.0);
     CHECK((t.M_L - t.M_L.transpose()).cwiseAbs().maxCoeff() < 1e-9 * t.M_L.norm());
-    CHECK(Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d>(t.M_L).eigenvalues().minCoeff() > 0.0);
+    CHECK(test::min_symmetric_eigenvalue(t.M_L) > 0.0);
     const Eigen::Matrix4d JL = machine().linkage().jacobian_L(L);
     CHECK((t.M_L - JL.transpose() * machine().joint_dynamics().mass_matrix(t.q_theta, 900.0) * JL).norm() <
           1e-9 * t.M_L.norm());

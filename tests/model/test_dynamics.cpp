@@ -1,7 +1,8 @@
 #include "support/finite_diff.hpp"
+#include "support/linear_algebra.hpp"
 #include "support/model_fixtures.hpp"
 
-#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
 #include <catch2/catch.hpp>
 #include <unsupported/Eigen/AutoDiff>
 
@@ -10,18 +11,8 @@ using excaplan::test::default_model;
 
 namespace {
 
-// The machine under test: the default one, or the one with lateral centres of mass and three
-// distinct principal inertias per body (model_fixtures.hpp), so that the lateral-COM branch of
-// the dynamics and its derivatives run in every check below that calls on_both_machines().
-const Model* g_machine = nullptr;
-const Model& machine() { return g_machine != nullptr ? *g_machine : default_model(); }
+using excaplan::test::machine;
 const JointDynamics& dyn() { return machine().joint_dynamics(); }
-
-/// Sections the test case once per machine (Catch re-runs it for each GENERATE value).
-#define ON_BOTH_MACHINES()                                                                        \
-  const int which_machine = GENERATE(0, 1);                                                       \
-  g_machine = which_machine == 0 ? &default_model() : &excaplan::test::lateral_com_model();       \
-  INFO("machine " << machine().parameters().name)
 
 /// The Lagrangian's equations of motion by finite differences of T and V only:
 /// tau = d/dt dT/dqdot - dT/dq + dV/dq, along q(t) = q + t qdot + t^2/2 qddot.
@@ -47,7 +38,7 @@ TEST_CASE("M_theta is symmetric positive definite over the region, with and with
     for (double payload : {0.0, 2300.0}) {
       const Eigen::Matrix4d M = dyn().mass_matrix(q, payload);
       CHECK((M - M.transpose()).cwiseAbs().maxCoeff() == 0.0);
-      CHECK(Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d>(M).eigenvalues().minCoeff() > 0.0);
+      CHECK(test::min_symmetric_eigenvalue(M) > 0.0);
     }
   }
 }
@@ -190,7 +181,7 @@ TEST_CASE("static holding forces balance gravity", "[dynamics]") {
 }
 
 TEST_CASE("payload adds its mass at the bucket", "[dynamics]") {
-  g_machine = &default_model();  // the formula below has no lateral offset
+  excaplan::test::g_machine_under_test = &default_model();  // the formula below has no lateral offset
   const Eigen::Vector4d q(0.0, 0.2, 1.2, 1.5);
   const double m = 1800.0;
   // Gravity difference equals the payload's weight moment about each joint.

@@ -4,7 +4,8 @@
 // and the observer take a Model, so what a Model cannot reach they cannot see
 // (docs/plant.md, What the plant knows).
 //
-// This file includes model/ headers only: the checks below see what a model/ user sees.
+// This file includes model/ headers only, and is its own translation unit in a unity build of the
+// tests (tests/CMakeLists.txt): the checks below see what a model/ user sees.
 #include "excaplan/model/cylinder_dynamics.hpp"
 #include "excaplan/model/dynamics.hpp"
 #include "excaplan/model/kinematics.hpp"

@@ -10,6 +10,7 @@
 
 #include <cmath>
 #include <random>
+#include <vector>
 
 namespace solver_test {
 namespace {
@@ -191,6 +192,15 @@ struct Pendulum : DdpTypes<2, 1, Bounded ? 2 : 0, 0> {
   }
   int stage_family(int) const noexcept { return 0; }
 };
+
+/// The iterations a solve reports through `set_callback(&record_iteration)`.
+std::vector<excaplan::solver::IterationRecord> g_records;
+[[maybe_unused]] void record_iteration(const excaplan::solver::IterationRecord& r, void*) noexcept {
+  try {
+    g_records.push_back(r);
+  } catch (...) {
+  }
+}
 
 }  // namespace
 }  // namespace solver_test

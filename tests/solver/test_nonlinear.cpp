@@ -7,20 +7,7 @@
 
 using namespace solver_test;
 using excaplan::solver::AlDdp;
-using excaplan::solver::IterationRecord;
 using excaplan::solver::Status;
-
-namespace {
-
-std::vector<IterationRecord> g_records;
-void record(const IterationRecord& r, void*) noexcept {
-  try {
-    g_records.push_back(r);
-  } catch (...) {
-  }
-}
-
-}  // namespace
 
 TEST_CASE("AlDdp swings a pendulum up, decreasing the cost at every accepted step",
           "[solver][nonlinear]") {
@@ -31,7 +18,7 @@ TEST_CASE("AlDdp swings a pendulum up, decreasing the cost at every accepted ste
   options.max_iterations = 200;
   AlDdp<P> solver(problem, n, options);
   g_records.clear();
-  solver.set_callback(&record);
+  solver.set_callback(&record_iteration);
   const auto info = solver.solve(P::Vx(0.0, 0.0));
   INFO("status " << info.status << " iterations " << info.iterations);
   REQUIRE(info.status == Status::solved);

@@ -9,7 +9,6 @@
 
 using namespace solver_test;
 using excaplan::solver::AlDdp;
-using excaplan::solver::IterationRecord;
 using excaplan::solver::Status;
 
 namespace {
@@ -43,14 +42,6 @@ bool trajectory_finite(const Solver& s) {
   return true;
 }
 
-std::vector<IterationRecord> g_records;
-void record(const IterationRecord& r, void*) noexcept {
-  try {
-    g_records.push_back(r);
-  } catch (...) {
-  }
-}
-
 }  // namespace
 
 TEST_CASE("AlDdp rejects a NaN initial state without touching anything", "[solver][robust]") {
@@ -79,7 +70,7 @@ TEST_CASE("AlDdp reports an infeasible problem with its least-violating iterate"
   options.max_iterations = 1000;
   AlDdp<Unreachable> solver(problem, 20, options);
   g_records.clear();
-  solver.set_callback(&record);
+  solver.set_callback(&record_iteration);
   const auto info = solver.solve(Eigen::Vector2d(0.0, 0.0));
   INFO("status " << info.status << " iterations " << info.iterations << " outer "
                  << info.outer_iterations << " violation " << info.max_violation);

@@ -41,6 +41,19 @@ inline const Model& lateral_com_model() {
   return model;
 }
 
+/// The machine a model test case runs on: set by ON_BOTH_MACHINES(), the default one otherwise.
+/// The lateral-COM machine has lateral centres of mass and three distinct principal inertias
+/// per body, so that the lateral terms reach every check that runs on both.
+inline const Model* g_machine_under_test = nullptr;
+inline const Model& machine() { return g_machine_under_test != nullptr ? *g_machine_under_test : default_model(); }
+
+/// Sections the test case once per machine (Catch re-runs it for each GENERATE value).
+#define ON_BOTH_MACHINES()                                                                       \
+  const int which_machine = GENERATE(0, 1);                                                      \
+  ::excaplan::test::g_machine_under_test =                                                       \
+      which_machine == 0 ? &::excaplan::test::default_model() : &::excaplan::test::lateral_com_model(); \
+  INFO("machine " << ::excaplan::test::machine().parameters().name)
+
 /// n joint-angle vectors, uniform over the angle ranges that the strokes reach (shrunk by
 /// `margin` rad so that finite differences stay inside).
 inline std::vector<Eigen::Vector4d> random_joint_angles(int n, unsigned seed, double margin = 1e-3) {
