@@ -112,6 +112,13 @@ if(EXCAPLAN_BUILD_COMPILED)
     target_link_libraries(excaplan_compiled PUBLIC excaplan_${component})
   endforeach()
   set_target_properties(excaplan_compiled PROPERTIES EXPORT_NAME compiled POSITION_INDEPENDENT_CODE ON)
+  # Its sources are compiled a few at a time in one translation unit: they instantiate many of
+  # the same model and Eigen templates, and in the header-only mode every definition already
+  # shares one translation unit with all the others (docs/build-time.md).
+  set(EXCAPLAN_UNITY_COMPILED 2 CACHE STRING "excaplan::compiled sources per translation unit (1: one each)")
+  if(EXCAPLAN_UNITY_COMPILED GREATER 1)
+    set_target_properties(excaplan_compiled PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE ${EXCAPLAN_UNITY_COMPILED})
+  endif()
   set(EXCAPLAN_COMPILED_WITH ${EXCAPLAN_COMPONENTS})
   list(APPEND EXCAPLAN_COMPONENTS compiled)
   message(STATUS "excaplan::compiled: ${EXCAPLAN_COMPILED_WITH}")
