@@ -6,7 +6,6 @@
 #include "support/finite_diff.hpp"
 #include "support/linear_algebra.hpp"
 
-
 #include <random>
 
 using excaplan::local::ConstraintIndex;
