@@ -9,8 +9,6 @@ target_link_libraries(excaplan_test_support PRIVATE excaplan_project_deps Catch2
 set_source_files_properties(support/catch_main.cpp PROPERTIES
   COMPILE_OPTIONS "-O0;$<$<BOOL:${EXCAPLAN_SANITIZE}>:-fno-sanitize=all>")
 
-set(_test_defines EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" EXCAPLAN_BINARY_DIR="${PROJECT_BINARY_DIR}")
-target_compile_definitions(excaplan_test_support PRIVATE ${_test_defines})
 
 # Test files of one folder are compiled a few at a time in one translation unit: the suite's
 # compile time is template instantiation, and files of one area instantiate mostly the same
@@ -33,7 +31,8 @@ foreach(area IN LISTS _areas)
   add_executable(${target} ${_sources} $<TARGET_OBJECTS:excaplan_test_support>)
   target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(${target} PRIVATE excaplan_project_deps Catch2::Catch2 excaplan_project_flags)
-  target_compile_definitions(${target} PRIVATE ${_test_defines})
+  target_compile_definitions(${target} PRIVATE
+    EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" EXCAPLAN_BINARY_DIR="${PROJECT_BINARY_DIR}")
   # (UNITY_BUILD_MODE GROUP needs CMake 3.18; older ones build each file alone.)
   if(EXCAPLAN_UNITY_TESTS GREATER 1 AND NOT CMAKE_VERSION VERSION_LESS 3.18)
     # A file that configures Eigen before including it (its allocation and assertion hooks),
