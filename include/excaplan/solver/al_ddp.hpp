@@ -194,6 +194,18 @@ class AlDdp {
     slope_ = cs_;
     curvature_ = cs_;
     predicted_ = cs_;
+    polish_active_ = cs_;
+    polish_y_ = cs_;
+    polish_r_ = cs_;
+    polish_c_ = cs_;
+    polish_cN_.setZero();
+    polish_K_ = K_;
+    polish_d_ = d_;
+    polish_quu_inv_.assign(n, Muu::Zero());
+    polish_dx_.assign(n + 1, Vx::Zero());
+    polish_activeN_.setZero();
+    polish_yN_.setZero();
+    polish_rN_.setZero();
     mu_.assign(n, Vc::Constant(options_.initial_penalty));
     stages_.assign(n, StageDerivatives{});
     if constexpr (!lti) {
@@ -473,6 +485,22 @@ class AlDdp {
 
   void notify(int iteration, int outer, bool accepted, double step, double expected) noexcept;
 
+  /// Active-set polish (AlDdpOptions::polish) from the current point, whose derivatives the
+  /// last backward pass evaluated: the Newton step of the KKT system of the constraints the
+  /// merit has active, with its multipliers. Taken (and the multipliers replaced) when the
+  /// rollout along it does not raise the violation; true then.
+  bool polish() noexcept;
+  /// Riccati factorisation of the polish's regularised KKT system on the current active set
+  /// (gains and Q_uu^-1 per stage). False when a Q_uu is not positive definite.
+  bool polish_factor() noexcept;
+  /// Linear sweep on that factorisation: feed-forwards from the multipliers polish_y_, the
+  /// linear rollout of the step, and the linearised constraint values along it (polish_r_).
+  /// Returns the largest linearised |c| over the active rows.
+  double polish_sweep() noexcept;
+  /// Proximal refinement of the multipliers on the current factorisation, y <- y + rho r,
+  /// until the active rows are met to well within the tolerance. Returns the last residual.
+  double polish_refine() noexcept;
+
   // ---- model and settings
   const Problem* problem_;
   int n_;
@@ -517,6 +545,16 @@ class AlDdp {
   Trajectory<Vc> predicted_;  // 1 where the last cut step ran into an unmodelled constraint
   Vct predictedN_;
   double cost_slope_ = 0.0, cost_curvature_ = 0.0;
+
+  // ---- active-set polish: active rows (1/0), multipliers, linearised constraint values along
+  // the step; the Riccati gains, Q_uu^-1 and feed-forwards of its KKT system; the step's states
+  Trajectory<Vc> polish_active_, polish_y_, polish_r_, polish_c_;
+  Vct polish_activeN_, polish_yN_, polish_rN_, polish_cN_;
+  Trajectory<Mux> polish_K_;
+  Trajectory<Vu> polish_d_;
+  Trajectory<Muu> polish_quu_inv_;
+  Trajectory<Vx> polish_dx_;
+  int polish_steps_ = 0, polish_attempts_ = 0;
 
   // ---- iterate values
   Vx x0_;

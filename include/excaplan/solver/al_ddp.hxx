@@ -120,6 +120,9 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
 
   Outer outer;
   int iterations = 0;
+  int polish_failures = 0;
+  polish_steps_ = 0;
+  polish_attempts_ = 0;
   Status status = Status::max_iterations;
   bool converged = false;
   just_updated_ = false;
@@ -163,6 +166,19 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
     // Loose inner tolerance while the multipliers are still off: a step that would hardly move
     // is not worth taking before they move.
     if (at_rest || (residual_ > tol && expected <= options_.intermediate_cost_tolerance * scale)) {
+      // Close enough for the active set to be the final one: a Newton step on its KKT system
+      // replaces the update and the inner problems the multipliers would need to converge.
+      if (options_.polish && polish_failures < options_.polish_failures &&
+          violation_ <= options_.polish_violation) {
+        if (polish()) {
+          if (detail::better_iterate(violation_, cost_, best_violation_, best_cost_, tol, violation_weight()))
+            store_best();
+          ++outer.count;
+          outer.inner = 0;
+          continue;
+        }
+        ++polish_failures;
+      }
       if (outer_update(true, outer)) {
         status = Status::infeasible;
         break;
@@ -219,6 +235,8 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
   info.status = status;
   info.iterations = iterations;
   info.outer_iterations = outer.count;
+  info.polish_steps = polish_steps_;
+  info.polish_attempts = polish_attempts_;
   info.cost = best_cost_;
   fill_violations(info);
   info.solve_time = seconds_since(t_start);
@@ -528,3 +546,4 @@ auto AlDdp<Problem>::notify(int iteration, int outer, bool accepted, double step
 
 #include "excaplan/solver/al_ddp_line_search.hxx"
 #include "excaplan/solver/al_ddp_multipliers.hxx"
+#include "excaplan/solver/al_ddp_polish.hxx"

@@ -113,6 +113,26 @@ struct AlDdpOptions {
   ///        Jacobian at stage k); call invalidate_jacobians() when the problem's data change
   ///        the constraints (reset() also does).
   double jacobian_reuse_tolerance = 0.0;
+
+  // ---- active-set polish ----------------------------------------------------------------------
+  /// @brief Newton steps on the KKT system of the active set (docs/design.md, Active-set
+  ///        polish): when a multiplier update is due and the violation is within
+  ///        polish_violation, the equality-constrained LQ problem of the constraints the
+  ///        merit has active is solved by a Riccati recursion, and its primal step and
+  ///        multipliers are taken together when they do not raise the violation. The
+  ///        augmented Lagrangian alone converges linearly in the multipliers, slowly where
+  ///        neighbouring stages' state constraints are nearly dependent.
+  bool polish = true;
+  /// @brief Largest violation (max of c, in units of c) at which a polish is tried.
+  double polish_violation = 1e-2;
+  /// @brief Penalty 1/delta of the regularised KKT solve; the multipliers are refined by
+  ///        proximal iterations on the same factorisation, so it only sets their rate.
+  double polish_penalty = 1e8;
+  /// @brief Re-factorisations for constraints entering (linearised violation) or leaving
+  ///        (negative multiplier) the active set within one polish.
+  int polish_active_set_changes = 6;
+  /// @brief Failed polishes after which a solve stops trying.
+  int polish_failures = 2;
 };
 
 namespace detail {
@@ -158,6 +178,13 @@ inline void validate(const AlDdpOptions& o) {
     excaplan::detail::raise("AlDdpOptions::penalty_decay must be in (0, 1]");
   if (!(std::isfinite(o.jacobian_reuse_tolerance) && o.jacobian_reuse_tolerance >= 0.0))
     excaplan::detail::raise("AlDdpOptions::jacobian_reuse_tolerance must be >= 0");
+  if (!(std::isfinite(o.polish_violation) && o.polish_violation >= 0.0))
+    excaplan::detail::raise("AlDdpOptions::polish_violation must be >= 0");
+  if (!(std::isfinite(o.polish_penalty) && o.polish_penalty > 0.0))
+    excaplan::detail::raise("AlDdpOptions::polish_penalty must be > 0");
+  if (o.polish_active_set_changes < 0)
+    excaplan::detail::raise("AlDdpOptions::polish_active_set_changes must be >= 0");
+  if (o.polish_failures < 0) excaplan::detail::raise("AlDdpOptions::polish_failures must be >= 0");
 }
 
 }  // namespace detail
@@ -168,6 +195,8 @@ struct SolveInfo {
   Status status = Status::max_iterations;
   int iterations = 0;        ///< inner DDP iterations (backward passes), all outer updates
   int outer_iterations = 0;  ///< multiplier updates (augmented-Lagrangian iterations)
+  int polish_steps = 0;      ///< active-set polish steps taken (AlDdpOptions::polish)
+  int polish_attempts = 0;   ///< ... and tried
   double cost = std::numeric_limits<double>::quiet_NaN();  ///< objective, without AL terms
   double max_violation = 0.0;  ///< max over all constraints of max(0, c)
   /// @brief max(0, c) maximised over the constraints of each family (Problem::stage_family).
