@@ -36,7 +36,9 @@
 //                (1.3x at the peak), 3 cm behind, a light load (0, -5e4, -3e4, 0): the flows
 //                bind, not the forces
 // Variants: `default` is LocalPlannerOptions{} (its wall-clock budgets, 15 warm / 200 cold
-// iterations, tolerance 1e-4); `tol1e-6` the same with solver.constraint_tolerance = 1e-6.
+// iterations, tolerance 1e-6, the active-set polish); `tol1e-4` the same with
+// solver.constraint_tolerance = 1e-4 (the default before the polish); `nopolish` the default
+// without the polish (the augmented Lagrangian alone).
 // The set-up (once per case, not timed) runs the same loop with a converged planner (3000
 // iterations warm and cold, tolerance 1e-7, cost tolerance 1e-12, no time limit). Counters:
 //   median_ms, p90_ms, p99_ms, max_ms               wall time per solve (plan() as a whole)
@@ -47,6 +49,7 @@
 //   solver_violation  max of that over the loop;  violation  max over the returned plans,
 //                 recomputed here from the raw limit formulas (after the filter)
 //   iterations, max_iterations   mean and max DDP iterations per solve
+//   polish        mean active-set polish steps per solve
 //   binding       fraction of steps whose first stage has a force (u_0) or a pump flow (x_1)
 //                 within 1 % of its limit; bind_force, bind_flow the two separately
 //   holds         steps whose first input is the hold (|v_0| < 1e-6) while > 2 cm / rad off
@@ -332,6 +335,7 @@ double limit_violation(const excaplan::Limits& lim, const LocalPlan& p) {
 struct StepRecord {
   double wall = 0.0, cpu = 0.0;
   int iterations = 0;
+  int polish_steps = 0;
   bool converged = false;
   double solver_violation = 0.0;  ///< the solver's own plan, before the filter
   double violation = 0.0;         ///< the returned plan, recomputed
@@ -367,6 +371,7 @@ class RecoveryLoop {
     s.wall = p.solve_time;
     if (!p.usable() || p.states.size() < 2) throw std::runtime_error("bench_mpc: unusable recovery plan");
     s.iterations = p.iterations;
+    s.polish_steps = p.polish_steps;
     s.converged = p.converged();
     s.solver_violation = p.solver_violation.max();
     s.violation = limit_violation(lim, p);
@@ -438,11 +443,9 @@ void run_converged(RecoveryScenario& s) {
                s.converged_holds, s.converged_max_iterations, 1e3 * s.converged_final_error);
 }
 
-void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, double constraint_tolerance) {
+void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, LocalPlannerOptions o) {
   if (!s->ready) run_converged(*s);  // set-up, once per case (not timed)
-  LocalPlannerOptions o;  // the defaults, with their wall-clock budgets
-  o.solver.constraint_tolerance = constraint_tolerance;
-  RecoveryLoop loop(s->c, o);
+  RecoveryLoop loop(s->c, o);  // the variant's options, with the default wall-clock budgets
   std::vector<StepRecord> steps;
   steps.reserve(kRecoverySteps);
   std::vector<double> pass_costs{0.0};
@@ -456,7 +459,7 @@ void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, double constra
   }
   std::vector<double> wall, cpu;
   double iterations = 0.0, max_iterations = 0.0, converged = 0.0, tol = 0.0, sv = 0.0, viol = 0.0;
-  double force = 0.0, flow = 0.0, binding = 0.0, holds = 0.0;
+  double force = 0.0, flow = 0.0, binding = 0.0, holds = 0.0, polish = 0.0;
   for (const StepRecord& r : steps) {
     wall.push_back(r.wall);
     cpu.push_back(r.cpu);
@@ -470,6 +473,7 @@ void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, double constra
     flow += r.flow_binds ? 1.0 : 0.0;
     binding += (r.force_binds || r.flow_binds) ? 1.0 : 0.0;
     holds += r.hold ? 1.0 : 0.0;
+    polish += r.polish_steps;
   }
   const double n = static_cast<double>(steps.size());
   // Only complete passes count toward the cost.
@@ -495,6 +499,7 @@ void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, double constra
   state.counters["bind_force"] = force / n;
   state.counters["bind_flow"] = flow / n;
   state.counters["holds"] = holds;
+  state.counters["polish"] = polish / n;
   state.counters["cost_ratio"] = pass_costs.empty() ? 0.0 : cost / s->converged_cost;
   state.counters["ref_converged"] = s->converged_solved;
 }
@@ -538,9 +543,14 @@ int main(int argc, char** argv) {
   static std::vector<RecoveryScenario> recovery;
   for (RecoveryCase& c : recovery_cases()) recovery.push_back({std::move(c)});
   for (RecoveryScenario& s : recovery) {
-    for (const auto& [variant, tolerance] : {std::pair<const char*, double>{"default", LocalPlannerOptions{}.solver.constraint_tolerance},
-                                             std::pair<const char*, double>{"tol1e-6", 1e-6}}) {
-      benchmark::RegisterBenchmark(("BM_MpcRecovery/" + s.c.name + "/" + variant).c_str(), BM_MpcRecovery, &s, tolerance)
+    const LocalPlannerOptions defaults;
+    LocalPlannerOptions loose = defaults, no_polish = defaults;
+    loose.solver.constraint_tolerance = 1e-4;
+    no_polish.solver.polish = false;
+    for (const auto& [variant, options] : {std::pair<const char*, LocalPlannerOptions>{"default", defaults},
+                                           std::pair<const char*, LocalPlannerOptions>{"tol1e-4", loose},
+                                           std::pair<const char*, LocalPlannerOptions>{"nopolish", no_polish}}) {
+      benchmark::RegisterBenchmark(("BM_MpcRecovery/" + s.c.name + "/" + variant).c_str(), BM_MpcRecovery, &s, options)
           ->Iterations(kRecoverySteps)
           ->Unit(benchmark::kMicrosecond);
     }

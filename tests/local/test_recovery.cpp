@@ -109,11 +109,13 @@ TEST_CASE("Recovery under binding limits: the default planner's loop cost is the
     CHECK(a.holds == 0);
     CHECK(b.holds == 0);
     CHECK(a.worst <= 1e-3);
-    // Measured 0.99992-1.00012 (the converged loop keeps its limits to 1e-7, the default loop to
-    // 1e-4 before the filter, so either may be a hair lower); the bound is 1.001.
+    // Measured 0.999984-1.000000 (the converged loop keeps its limits to 1e-7, the default loop
+    // to 1e-6 before the filter, so either may be a hair lower); the bound is issue 10's 1.001.
     CHECK(ratio <= 1.001);
     CHECK(ratio >= 0.999);
-    CHECK(a.solved >= 90);  // measured 92-100 of 100 solves meet the solver's own test
+    // Measured 100 of 100 solves meeting the solver's own test at its default tolerance of 1e-6
+    // (with the active-set polish; 92-100 at 1e-4 without it).
+    CHECK(a.solved >= 99);
     CHECK(a.final_error < b.final_error + 5e-3);
   }
 }

@@ -154,6 +154,7 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
   AlDdp<DoubleIntegrator>::Options options;
   options.constraint_tolerance = 1e-6;
   options.max_iterations = 300;
+  options.polish = false;  // the augmented Lagrangian alone; the polish has its own test case
   AlDdp<DoubleIntegrator> solver(problem, n, options);
   const auto info = solver.solve(x0);
   INFO("status " << info.status << " iterations " << info.iterations << " outer "
@@ -281,4 +282,62 @@ TEST_CASE("AlDdp reports per-family violations of a violating iterate", "[solver
   CHECK(info.family_violation[0] == Approx(v[0]).margin(1e-15));
   CHECK(info.family_violation[1] == Approx(v[1]).margin(1e-15));
   CHECK(info.max_violation == Approx(std::max(v[0], v[1])).margin(1e-15));
+}
+
+TEST_CASE("AlDdp's active-set polish solves the QP's KKT system", "[solver][qp][polish]") {
+  // The QP of the first test case. The augmented Lagrangian alone ends within its tolerance
+  // with multipliers far from the QP's; the polish's Newton step on the active set must land
+  // on the QP's solution and multipliers, one by one, including the chained velocity bounds.
+  const DoubleIntegrator problem;
+  const int n = 60;
+  const Eigen::Vector2d x0(0.0, 0.0);
+  CondensedProblem ref(problem, n, x0);
+  REQUIRE(ref.qp.solve());
+  const Eigen::VectorXd X = ref.Phi * x0 + ref.Gamma * ref.qp.U;
+
+  AlDdp<DoubleIntegrator>::Options options;
+  options.constraint_tolerance = 1e-6;
+  options.max_iterations = 300;
+  REQUIRE(options.polish);  // on by default
+  AlDdp<DoubleIntegrator> solver(problem, n, options);
+  const auto info = solver.solve(x0);
+  options.polish = false;
+  AlDdp<DoubleIntegrator> plain(problem, n, options);
+  const auto plain_info = plain.solve(x0);
+  INFO("polish: " << info.status << ", " << info.iterations << " iterations, " << info.polish_steps << " of "
+                  << info.polish_attempts << " polish steps; without: " << plain_info.status << ", "
+                  << plain_info.iterations << " iterations");
+  REQUIRE(info.status == Status::solved);
+  REQUIRE(plain_info.status == Status::solved);
+  CHECK(info.polish_steps >= 1);
+  CHECK(info.max_violation <= 1e-6);
+  // Measured 16 against 118 iterations.
+  CHECK(2 * info.iterations <= plain_info.iterations);
+
+  double input_error = 0.0, state_error = 0.0;
+  for (int k = 0; k < n; ++k) input_error = std::max(input_error, std::abs(solver.input(k)(0) - ref.qp.U(k)));
+  for (int k = 0; k <= n; ++k)
+    state_error = std::max(state_error, (solver.state(k) - X.segment(2 * k, 2)).cwiseAbs().maxCoeff());
+  Eigen::VectorXd z(3 * n);
+  for (int k = 0; k < n; ++k) {
+    const auto& lambda = solver.stage_multipliers()[static_cast<std::size_t>(k)];
+    z(2 * k) = lambda(0);
+    z(2 * k + 1) = lambda(1);
+    if (k > 0) z(2 * n + k - 1) = lambda(2);
+  }
+  z(3 * n - 1) = solver.terminal_multipliers()(0);
+  Eigen::VectorXd U(n);
+  for (int k = 0; k < n; ++k) U(k) = solver.input(k)(0);
+  const double multiplier_error = (z - ref.qp.z).cwiseAbs().maxCoeff();
+  const double stationarity = (ref.qp.H * U + ref.qp.g + ref.qp.G.transpose() * z).cwiseAbs().maxCoeff();
+  const double scale = ref.qp.g.cwiseAbs().maxCoeff() + ref.qp.G.transpose().cwiseAbs().maxCoeff() * z.cwiseAbs().maxCoeff();
+  INFO("input error " << input_error << ", state error " << state_error << ", max |lambda - z_qp| " << multiplier_error
+                      << " of " << ref.qp.z.cwiseAbs().maxCoeff() << ", stationarity " << stationarity << " of " << scale);
+  // Measured 1e-9 and 6e-11 in the inputs and states, 1.5e-10 of the largest multiplier (the
+  // augmented Lagrangian alone: 5 % on the input bounds, up to 100 % on the chained velocity
+  // bounds, first test case), stationarity 5e-13 of its scale.
+  CHECK(input_error <= 1e-7);
+  CHECK(state_error <= 1e-7);
+  CHECK(multiplier_error <= 1e-7 * ref.qp.z.cwiseAbs().maxCoeff());
+  CHECK(stationarity <= 1e-9 * scale);
 }

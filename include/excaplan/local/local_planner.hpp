@@ -40,7 +40,9 @@ inline solver::AlDdpOptions default_mpc_solver_options() noexcept {
   // Short inner loops: a warm start mostly needs one step, and the multipliers should move
   // early when the active set changes.
   o.inner_iterations = 4;
-  o.constraint_tolerance = 1e-4;  // normalised: 0.01 % of a limit (100 N of force, 0.15 mm of stroke)
+  // Normalised: 1e-6 of a limit (about 1 N of force, 2 um of stroke). The active-set polish
+  // reaches it in the steps where limits bind; the augmented Lagrangian alone crawls there.
+  o.constraint_tolerance = 1e-6;
   // An MPC re-solves 20 ms later: polishing the cost beyond 1e-6 relative only buys zig-zag
   // iterations between two active sets (docs/design.md, Solver settings).
   o.cost_tolerance = 1e-6;
@@ -113,6 +115,7 @@ struct LocalPlan {
   double dt = 0.02;       ///< step
   int iterations = 0;     ///< DDP iterations (backward passes) of this solve
   int outer_iterations = 0;  ///< multiplier updates
+  int polish_steps = 0;      ///< active-set polish steps (AlDdpOptions::polish) taken
   double solve_time = 0.0;   ///< wall-clock seconds of the whole plan() call
   double cost = 0.0;         ///< objective of eq. (14) (cost_scale included)
   bool warm_started = false; ///< started from the shifted previous solution

@@ -68,6 +68,7 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
   p.t0 = t;
   p.iterations = info.iterations;
   p.outer_iterations = info.outer_iterations;
+  p.polish_steps = info.polish_steps;
   p.cost = info.cost;
   p.warm_started = warm;
   p.shifted_steps = steps;
@@ -250,6 +251,7 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::reject(Clock::time_point start, d
   p.status = solver::Status::invalid_input;
   p.iterations = 0;
   p.outer_iterations = 0;
+  p.polish_steps = 0;
   p.solve_time = seconds_since(start);
   return p;
 }
