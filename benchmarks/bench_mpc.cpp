@@ -1,9 +1,10 @@
 // Local planner (SPEC §6), two groups of benchmarks.
 //
-// BM_MpcSolve/{shallow,deep}: one warm-started MPC solve per benchmark iteration, replaying the
-// states and disturbance estimates recorded in a closed loop (plant with friction, FEE soil and
-// payload at 1 ms, momentum observer, FL-PID, MPC every 20 ms) against synthetic references
-// shaped like the two scenarios of SPEC §8:
+// BM_MpcSolve/{shallow,deep}/{default,previous}: one warm-started MPC solve per benchmark
+// iteration (`previous`: tolerance 1e-4 without the active-set polish, the defaults before it),
+// replaying the states and disturbance estimates recorded in a closed loop (plant with
+// friction, FEE soil and payload at 1 ms, momentum observer, FL-PID, MPC every 20 ms) against
+// synthetic references shaped like the two scenarios of SPEC §8:
 //   shallow: swing from 1.2 rad to 0, a long cut at z = -0.4 m from x = 8.8 to 5 m, curl and
 //            lift, swing to the dump pose;
 //   deep:    a scoop down to z = -1.6 m with a strong curl, then the lift and the dump swing.
@@ -222,8 +223,8 @@ double percentile(std::vector<double> v, double p) {
   return v[std::min(i, v.size() - 1)];
 }
 
-void BM_MpcSolve(benchmark::State& state, const Scenario* s) {
-  LocalPlanner planner(model(), *s->reference);  // default options: 15 iterations, 5 ms
+void BM_MpcSolve(benchmark::State& state, const Scenario* s, excaplan::local::LocalPlannerOptions options) {
+  LocalPlanner planner(model(), *s->reference, options);  // budgets: 15 iterations, 5 ms
   const std::size_t n = s->samples.size();
   std::vector<double> wall, cpu;
   wall.reserve(n);
@@ -536,9 +537,16 @@ int main(int argc, char** argv) {
     record(s);
     std::fprintf(stderr, "bench_mpc: %s: %zu recorded MPC calls over %.1f s (recording violation %.2e)\n",
                  s.name.c_str(), s.samples.size(), s.reference->end_time() + 0.5, s.recorded_violation);
-    benchmark::RegisterBenchmark(("BM_MpcSolve/" + s.name).c_str(), BM_MpcSolve, &s)
-        ->Iterations(static_cast<benchmark::IterationCount>(s.samples.size()))
-        ->Unit(benchmark::kMicrosecond);
+    // `previous`: the defaults before the active-set polish (tolerance 1e-4, no polish), on the
+    // same recording.
+    excaplan::local::LocalPlannerOptions previous;
+    previous.solver.constraint_tolerance = 1e-4;
+    previous.solver.polish = false;
+    for (const auto& [variant, options] : {std::pair<const char*, excaplan::local::LocalPlannerOptions>{"default", {}},
+                                           std::pair<const char*, excaplan::local::LocalPlannerOptions>{"previous", previous}})
+      benchmark::RegisterBenchmark(("BM_MpcSolve/" + s.name + "/" + variant).c_str(), BM_MpcSolve, &s, options)
+          ->Iterations(static_cast<benchmark::IterationCount>(s.samples.size()))
+          ->Unit(benchmark::kMicrosecond);
   }
   static std::vector<RecoveryScenario> recovery;
   for (RecoveryCase& c : recovery_cases()) recovery.push_back({std::move(c)});
