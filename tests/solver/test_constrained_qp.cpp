@@ -111,6 +111,22 @@ struct CondensedProblem {
   }
 };
 
+/// The solver's inputs U and multipliers z in the dense QP's order (input bounds, velocity
+/// bounds of x_1..x_N, the terminal one last).
+template <class Solver>
+void stacked(const Solver& solver, int n, Eigen::VectorXd& U, Eigen::VectorXd& z) {
+  U.resize(n);
+  z.resize(3 * n);
+  for (int k = 0; k < n; ++k) {
+    U(k) = solver.input(k)(0);
+    const auto& lambda = solver.stage_multipliers()[static_cast<std::size_t>(k)];
+    z(2 * k) = lambda(0);
+    z(2 * k + 1) = lambda(1);
+    if (k > 0) z(2 * n + k - 1) = lambda(2);
+  }
+  z(3 * n - 1) = solver.terminal_multipliers()(0);
+}
+
 /// Independent evaluation of the violation of every family along a stored trajectory.
 template <class Solver>
 std::array<double, 2> family_violation(const DoubleIntegrator& p, const Solver& s) {
@@ -130,16 +146,20 @@ std::array<double, 2> family_violation(const DoubleIntegrator& p, const Solver& 
   return v;
 }
 
-}  // namespace
-
-TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solver][qp]") {
+/// The QP both test cases solve: N = 60 stages from rest, and its dense solution.
+struct QpFixture {
   const DoubleIntegrator problem;
   const int n = 60;
-  const Eigen::Vector2d x0(0.0, 0.0);
-
-  CondensedProblem ref(problem, n, x0);
-  REQUIRE(ref.qp.solve());
+  const Eigen::Vector2d x0 = Eigen::Vector2d::Zero();
+  CondensedProblem ref{problem, n, x0};
+  const bool ref_solved = ref.qp.solve();
   const Eigen::VectorXd X = ref.Phi * x0 + ref.Gamma * ref.qp.U;
+};
+
+}  // namespace
+
+TEST_CASE_METHOD(QpFixture, "AlDdp solves a constrained double integrator like a dense QP", "[solver][qp]") {
+  REQUIRE(ref_solved);
   // The scenario must exercise both families: input bound and velocity bound active somewhere,
   // the velocity bound inactive elsewhere.
   int input_active = 0, velocity_active = 0;
@@ -201,15 +221,8 @@ TEST_CASE("AlDdp solves a constrained double integrator like a dense QP", "[solv
     CHECK(std::abs(lN * solver.terminal_constraint_values()(0)) <= 1e-5 * std::max(1.0, lN));
     lambda_error = std::max(lambda_error, std::abs(lN - ref.qp.z(3 * n - 1)));
     // Stationarity of the QP's Lagrangian at the solver's inputs and multipliers.
-    Eigen::VectorXd U(n), z(3 * n);
-    for (int k = 0; k < n; ++k) {
-      U(k) = solver.input(k)(0);
-      const auto& lambda = solver.stage_multipliers()[static_cast<std::size_t>(k)];
-      z(2 * k) = lambda(0);
-      z(2 * k + 1) = lambda(1);
-      if (k > 0) z(2 * n + k - 1) = lambda(2);
-    }
-    z(3 * n - 1) = lN;
+    Eigen::VectorXd U, z;
+    stacked(solver, n, U, z);
     const Eigen::VectorXd stationarity = ref.qp.H * U + ref.qp.g + ref.qp.G.transpose() * z;
     const double scale = ref.qp.g.cwiseAbs().maxCoeff() + ref.qp.G.transpose().cwiseAbs().maxCoeff() * z.cwiseAbs().maxCoeff();
     INFO("max |lambda - z_qp| = " << lambda_error << ", |H U + g + G'lambda| = " << stationarity.cwiseAbs().maxCoeff()
@@ -284,16 +297,11 @@ TEST_CASE("AlDdp reports per-family violations of a violating iterate", "[solver
   CHECK(info.max_violation == Approx(std::max(v[0], v[1])).margin(1e-15));
 }
 
-TEST_CASE("AlDdp's active-set polish solves the QP's KKT system", "[solver][qp][polish]") {
+TEST_CASE_METHOD(QpFixture, "AlDdp's active-set polish solves the QP's KKT system", "[solver][qp][polish]") {
   // The QP of the first test case. The augmented Lagrangian alone ends within its tolerance
   // with multipliers far from the QP's; the polish's Newton step on the active set must land
   // on the QP's solution and multipliers, one by one, including the chained velocity bounds.
-  const DoubleIntegrator problem;
-  const int n = 60;
-  const Eigen::Vector2d x0(0.0, 0.0);
-  CondensedProblem ref(problem, n, x0);
-  REQUIRE(ref.qp.solve());
-  const Eigen::VectorXd X = ref.Phi * x0 + ref.Gamma * ref.qp.U;
+  REQUIRE(ref_solved);
 
   AlDdp<DoubleIntegrator>::Options options;
   options.constraint_tolerance = 1e-6;
@@ -318,16 +326,8 @@ TEST_CASE("AlDdp's active-set polish solves the QP's KKT system", "[solver][qp][
   for (int k = 0; k < n; ++k) input_error = std::max(input_error, std::abs(solver.input(k)(0) - ref.qp.U(k)));
   for (int k = 0; k <= n; ++k)
     state_error = std::max(state_error, (solver.state(k) - X.segment(2 * k, 2)).cwiseAbs().maxCoeff());
-  Eigen::VectorXd z(3 * n);
-  for (int k = 0; k < n; ++k) {
-    const auto& lambda = solver.stage_multipliers()[static_cast<std::size_t>(k)];
-    z(2 * k) = lambda(0);
-    z(2 * k + 1) = lambda(1);
-    if (k > 0) z(2 * n + k - 1) = lambda(2);
-  }
-  z(3 * n - 1) = solver.terminal_multipliers()(0);
-  Eigen::VectorXd U(n);
-  for (int k = 0; k < n; ++k) U(k) = solver.input(k)(0);
+  Eigen::VectorXd U, z;
+  stacked(solver, n, U, z);
   const double multiplier_error = (z - ref.qp.z).cwiseAbs().maxCoeff();
   const double stationarity = (ref.qp.H * U + ref.qp.g + ref.qp.G.transpose() * z).cwiseAbs().maxCoeff();
   const double scale = ref.qp.g.cwiseAbs().maxCoeff() + ref.qp.G.transpose().cwiseAbs().maxCoeff() * z.cwiseAbs().maxCoeff();
