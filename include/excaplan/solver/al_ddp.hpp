@@ -8,7 +8,8 @@
 ///                     c_k(x_k, u_k) <= 0 (k = 0..N-1),  c_N(x_N) <= 0.
 ///
 /// Method: a multiplier and a penalty per inequality in Powell-Hestenes-Rockafellar form, an
-/// iLQR (Gauss-Newton) inner loop on that merit, and the best iterate returned unless it
+/// iLQR (Gauss-Newton) inner loop on that merit, Newton steps on the KKT system of the active
+/// set near the end (the active-set polish), and the best iterate returned unless it
 /// converged; the details are in docs/design.md, AL-DDP solver.
 ///
 /// The Problem concept (all members const noexcept; Eigen fixed-size types as in DdpTypes):
