@@ -221,6 +221,7 @@ auto AlDdp<Problem>::polish() noexcept -> bool {
   // within the tolerance (y <- y + rho r converges at 1/(1 + rho s) per mode, s the mode's
   // eigenvalue in A H^-1 A'), then let rows enter or leave.
   for (int change = 0;; ++change) {
+    if (time_up()) return false;  // the solve's wall-clock budget bounds the polish too
     refresh();
     if (!polish_factor()) return false;
     const double residual = polish_refine();
