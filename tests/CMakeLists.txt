@@ -9,7 +9,6 @@ target_link_libraries(excaplan_test_support PRIVATE excaplan_project_deps Catch2
 set_source_files_properties(support/catch_main.cpp PROPERTIES
   COMPILE_OPTIONS "-O0;$<$<BOOL:${EXCAPLAN_SANITIZE}>:-fno-sanitize=all>")
 
-
 # Test files of one folder are compiled a few at a time in one translation unit: the suite's
 # compile time is template instantiation, and files of one area instantiate mostly the same
 # templates (docs/build-time.md). 1 compiles each file on its own.

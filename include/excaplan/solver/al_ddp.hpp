@@ -198,12 +198,9 @@ class AlDdp {
     polish_active_ = cs_;
     polish_y_ = cs_;
     polish_r_ = cs_;
-    polish_c_ = cs_;
-    polish_cN_.setZero();
     polish_K_ = K_;
     polish_d_ = d_;
     polish_quu_inv_.assign(n, Muu::Zero());
-    polish_dx_.assign(n + 1, Vx::Zero());
     polish_activeN_.setZero();
     polish_yN_.setZero();
     polish_rN_.setZero();
@@ -422,6 +419,10 @@ class AlDdp {
   /// with weights w at the point the Jacobian belongs to.
   void stage_jacobians(int k, const Vx& x, const Vu& u) noexcept;
 
+  /// The problem's constraint curvature with weights w_ at stage k into hxx_, huu_, hux_,
+  /// taken where stage k's Jacobian was (stage_hessian problems only).
+  void stage_curvature(int k) noexcept;
+
   /// Gauss-Newton backward pass on the merit around the current trajectory. Fills K_, d_, the
   /// predicted decrease terms, and keeps the gradients of the cost and the constraint Jacobians
   /// for the line search. False when Q_uu cannot be made positive definite within
@@ -548,13 +549,12 @@ class AlDdp {
   double cost_slope_ = 0.0, cost_curvature_ = 0.0;
 
   // ---- active-set polish: active rows (1/0), multipliers, linearised constraint values along
-  // the step; the Riccati gains, Q_uu^-1 and feed-forwards of its KKT system; the step's states
-  Trajectory<Vc> polish_active_, polish_y_, polish_r_, polish_c_;
-  Vct polish_activeN_, polish_yN_, polish_rN_, polish_cN_;
+  // the step; the Riccati gains, Q_uu^-1 and feed-forwards of its KKT system
+  Trajectory<Vc> polish_active_, polish_y_, polish_r_;
+  Vct polish_activeN_, polish_yN_, polish_rN_;
   Trajectory<Mux> polish_K_;
   Trajectory<Vu> polish_d_;
   Trajectory<Muu> polish_quu_inv_;
-  Trajectory<Vx> polish_dx_;
   int polish_steps_ = 0, polish_attempts_ = 0;
 
   // ---- iterate values

@@ -355,10 +355,22 @@ auto AlDdp<Problem>::stage_jacobians(int k, const Vx& x, const Vu& u) noexcept -
 }
 
 template <class Problem>
+auto AlDdp<Problem>::stage_curvature(int k) noexcept -> void {
+  if constexpr (stage_hessian) {
+    const auto s = static_cast<std::size_t>(k);
+    const StageDerivatives& st = stages_[s];
+    // The curvature belongs to the point of the Jacobian (the problem may rely on it).
+    if (options_.jacobian_reuse_tolerance > 0.0 && st.jac_valid)
+      problem_->stage_constraint_hessian(k, st.jac_at_x, st.jac_at_u, w_, hxx_, huu_, hux_);
+    else
+      problem_->stage_constraint_hessian(k, xs_[s], us_[s], w_, hxx_, huu_, hux_);
+  }
+}
+
+template <class Problem>
 auto AlDdp<Problem>::backward_pass(bool check) noexcept -> bool {
   const Problem& p = *problem_;
   const double margin = options_.active_set_margin;
-  const bool reuse = options_.jacobian_reuse_tolerance > 0.0;
   // Derivatives are evaluated once per point: a pass after a multiplier update or a failed
   // line search reuses them.
   const bool evaluate = !derivatives_current_;
@@ -460,11 +472,7 @@ auto AlDdp<Problem>::backward_pass(bool check) noexcept -> bool {
       }
       if constexpr (stage_hessian) {
         if (any) {
-          // The curvature belongs to the point of the Jacobian (the problem may rely on it).
-          if (reuse && stages_[s].jac_valid)
-            p.stage_constraint_hessian(k, stages_[s].jac_at_x, stages_[s].jac_at_u, w_, hxx_, huu_, hux_);
-          else
-            p.stage_constraint_hessian(k, x, u, w_, hxx_, huu_, hux_);
+          stage_curvature(k);
           Qxx_ += hxx_;
           Quu_ += huu_;
           Qux_ += hux_;

@@ -16,9 +16,7 @@ namespace excaplan::solver {
 
 template <class Problem>
 auto AlDdp<Problem>::polish_factor() noexcept -> bool {
-  const Problem& p = *problem_;
   const double rho = options_.polish_penalty;
-  const bool reuse = options_.jacobian_reuse_tolerance > 0.0;
   Vxx_ = lxxN_;
   if constexpr (nct > 0) {
     bool any = false;
@@ -31,7 +29,7 @@ auto AlDdp<Problem>::polish_factor() noexcept -> bool {
     if constexpr (terminal_hessian) {
       if (any) {
         wN_ = polish_yN_.cwiseMax(0.0).cwiseProduct(polish_activeN_);
-        p.terminal_constraint_hessian(xs_[static_cast<std::size_t>(n_)], wN_, hxx_);
+        problem_->terminal_constraint_hessian(xs_[static_cast<std::size_t>(n_)], wN_, hxx_);
         Vxx_ += hxx_;
       }
     }
@@ -63,10 +61,7 @@ auto AlDdp<Problem>::polish_factor() noexcept -> bool {
       if constexpr (stage_hessian) {
         if (any) {
           w_ = polish_y_[s].cwiseMax(0.0).cwiseProduct(polish_active_[s]);
-          if (reuse && st.jac_valid)
-            p.stage_constraint_hessian(k, st.jac_at_x, st.jac_at_u, w_, hxx_, huu_, hux_);
-          else
-            p.stage_constraint_hessian(k, xs_[s], us_[s], w_, hxx_, huu_, hux_);
+          stage_curvature(k);
           Qxx_ += hxx_;
           Quu_ += huu_;
           Qux_ += hux_;
@@ -94,7 +89,7 @@ auto AlDdp<Problem>::polish_sweep() noexcept -> double {
   Vx_ = lxN_;
   if constexpr (nct > 0) {
     for (int i = 0; i < nct; ++i)
-      if (polish_activeN_(i) != 0.0) Vx_.noalias() += (polish_yN_(i) + rho * polish_cN_(i)) * cNx_.row(i).transpose();
+      if (polish_activeN_(i) != 0.0) Vx_.noalias() += (polish_yN_(i) + rho * cN_(i)) * cNx_.row(i).transpose();
   }
   for (int k = n_ - 1; k >= 0; --k) {
     const auto s = static_cast<std::size_t>(k);
@@ -108,7 +103,7 @@ auto AlDdp<Problem>::polish_sweep() noexcept -> double {
     if constexpr (nc > 0) {
       for (int i = 0; i < nc; ++i) {
         if (polish_active_[s](i) == 0.0) continue;
-        const double weight = polish_y_[s](i) + rho * polish_c_[s](i);
+        const double weight = polish_y_[s](i) + rho * cs_[s](i);
         Qx_.noalias() += weight * st.jac_x.row(i).transpose();
         Qu_.noalias() += weight * st.jac_u.row(i).transpose();
       }
@@ -119,29 +114,30 @@ auto AlDdp<Problem>::polish_sweep() noexcept -> double {
   }
   // Forward: the step, and the linearised constraint values along it.
   double worst = 0.0;
-  polish_dx_[0].setZero();
+  dx_.setZero();
   for (int k = 0; k < n_; ++k) {
     const auto s = static_cast<std::size_t>(k);
     const StageDerivatives& st = stages_[s];
     const Mxx& A = lti ? A_ : As_[s];
     const Mxu& B = lti ? B_ : Bs_[s];
-    const Vx& dx = polish_dx_[s];
+    const Vx& dx = dx_;
     du_ = polish_d_[s];
     du_.noalias() += polish_K_[s].lazyProduct(dx);
     if constexpr (nc > 0) {
       Vc& r = polish_r_[s];
-      r = polish_c_[s];
+      r = cs_[s];
       r.noalias() += st.jac_x.lazyProduct(dx);
       r.noalias() += st.jac_u.lazyProduct(du_);
       for (int i = 0; i < nc; ++i)
         if (polish_active_[s](i) != 0.0) worst = std::max(worst, std::abs(r(i)));
     }
-    polish_dx_[s + 1].noalias() = A.lazyProduct(dx);
-    polish_dx_[s + 1].noalias() += B.lazyProduct(du_);
+    gx_.noalias() = A.lazyProduct(dx);
+    gx_.noalias() += B.lazyProduct(du_);
+    dx_ = gx_;
   }
   if constexpr (nct > 0) {
-    polish_rN_ = polish_cN_;
-    polish_rN_.noalias() += cNx_.lazyProduct(polish_dx_[static_cast<std::size_t>(n_)]);
+    polish_rN_ = cN_;
+    polish_rN_.noalias() += cNx_.lazyProduct(dx_);
     for (int i = 0; i < nct; ++i)
       if (polish_activeN_(i) != 0.0) worst = std::max(worst, std::abs(polish_rN_(i)));
   }
@@ -178,8 +174,6 @@ template <class Problem>
 auto AlDdp<Problem>::polish() noexcept -> bool {
   const double tol = options_.constraint_tolerance;
   ++polish_attempts_;
-  for (int k = 0; k < n_; ++k) polish_c_[static_cast<std::size_t>(k)] = cs_[static_cast<std::size_t>(k)];
-  polish_cN_ = cN_;
   // The merit's active set, with the multipliers the next update would give.
   if constexpr (nc > 0) {
     for (int k = 0; k < n_; ++k) {
@@ -188,7 +182,7 @@ auto AlDdp<Problem>::polish() noexcept -> bool {
         const double y = lambda_[s](i) + mu_[s](i) * cs_[s](i);
         const bool active = y > 0.0 && !(k == 0 && fixed0_[static_cast<std::size_t>(i)]);
         polish_active_[s](i) = active ? 1.0 : 0.0;
-        polish_y_[s](i) = active ? std::max(y, 0.0) : 0.0;
+        polish_y_[s](i) = active ? y : 0.0;
       }
     }
   }
