@@ -3,6 +3,7 @@
 // inputs.
 
 #include "excaplan/global/dig_planner.hpp"
+#include "excaplan/trajectory/waypoint_timing.hpp"
 #include "excaplan/nlp/check.hpp"
 #include "global/global_fixtures.hpp"
 #include "support/model_fixtures.hpp"
@@ -268,6 +269,60 @@ TEST_CASE("dig plan: a sloped surface and a curved target", "[dig]") {
   REQUIRE(plan.success());
   check_constraints(plan, t);
   CHECK(plan.volume >= 0.95 * kVmax);
+}
+
+TEST_CASE("dig plan: bounded tip steps, and a shape-preserving timing that keeps the path on a thin floor",
+          "[dig]") {
+  // A grading pass (the pass planner's case) over ground already cut to the floor in the
+  // middle, soil left at both ends. The NLP sees the path at its waypoints only.
+  const Model& model = test::default_model();
+  const HeightField surface = HeightField::from_points(
+      {{5.0, 0.0}, {6.6, 0.0}, {6.9, -0.15}, {8.1, -0.15}, {8.4, 0.0}, {10.0, 0.0}});
+  const HeightField floor = HeightField::from_points({{5.0, -0.151}, {10.0, -0.151}});
+  const Terrain t(surface, floor, 6.5, 8.5);
+  const auto longest_step = [&](const DigPlan& plan) {
+    double longest = 0.0;
+    for (size_t k = 1; k < plan.L.size(); ++k)
+      longest = std::max(longest, (pose_of(model, plan.L[k]).tip - pose_of(model, plan.L[k - 1]).tip).norm());
+    return longest;
+  };
+  // The lowest tip of the timed spline through the waypoints (cylinder space), sampled finely.
+  const auto lowest_between = [&](const DigPlan& plan, bool shape_preserving) {
+    std::vector<Eigen::Vector4d> wp;
+    for (const Eigen::Vector3d& L : plan.L) wp.emplace_back(0.0, L(0), L(1), L(2));
+    WaypointTimingOptions timing;
+    timing.shape_preserving = shape_preserving;
+    const CubicSpline4 s = time_waypoints(wp, model.limits(), Eigen::Vector4d::Zero(), Eigen::Vector4d::Zero(), timing);
+    CHECK(s.shape_preserving() == shape_preserving);
+    double lowest = std::numeric_limits<double>::infinity();
+    for (int i = 0; i <= 4000; ++i) {
+      Eigen::Vector4d q, qd, qdd;
+      s.evaluate(s.start_time() + s.duration() * i / 4000.0, q, qd, qdd);
+      lowest = std::min(lowest, pose_of(model, q.tail<3>()).tip(1));
+    }
+    return lowest;
+  };
+  const DigPlan free = plan_dig(model, t, 0.0, nlp::Backend::ipopt, untimed());
+  REQUIRE(free.success());
+  DigOptions o = untimed();
+  o.max_step = 0.12;  // shorter than the free plan's dive
+  REQUIRE(longest_step(free) > 0.13);
+  const DigPlan plan = plan_dig(model, t, 0.0, nlp::Backend::ipopt, o);
+  INFO(plan.message);
+  REQUIRE(plan.success());
+  check_constraints(plan, t);
+  CHECK(longest_step(plan) <= 0.12 + 1e-6);
+  const double soil = model.geometry().bucket_width * (surface.integral(6.5, 8.5) - floor.integral(6.5, 8.5));
+  CHECK(plan.volume >= 0.97 * soil);  // the bound costs no volume here
+  // Through the free plan's waypoints the C² spline bends past the corner where the 15 cm dive
+  // meets the floor (3.5 cm below it, measured); the shape-preserving one stays within 1 cm
+  // (7 mm). With the steps bounded, both do (3 and 5 mm).
+  const double c2 = lowest_between(free, false), monotone = lowest_between(free, true);
+  INFO("lowest tip, free plan: C2 " << c2 << " m, shape-preserving " << monotone << " m, floor -0.151 m");
+  CHECK(monotone >= -0.151 - 0.01);
+  CHECK(c2 < monotone - 0.02);
+  CHECK(lowest_between(plan, false) >= -0.151 - 0.01);
+  CHECK(lowest_between(plan, true) >= -0.151 - 0.01);
 }
 
 TEST_CASE("dig plan: bad inputs are named at set-up", "[dig][errors]") {

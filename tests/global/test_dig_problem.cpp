@@ -119,6 +119,7 @@ TEST_CASE("dig problem: sizes, row families and sparsity", "[dig]") {
   CHECK(p.row_count(DigConstraint::theta_nondecreasing) == n);
   CHECK(p.row_count(DigConstraint::clearance) == n);
   CHECK(p.row_count(DigConstraint::heel) == n * (n + 1) / 2);  // every line already cut
+  CHECK(p.row_count(DigConstraint::step_length) == 0);  // max_step = ∞: the paper's NLP
   CHECK(p.row_offset(DigConstraint::capacity) + 1 == p.num_constraints());
   // Sparse: each row touches at most three waypoints, the swept volume all of them.
   CHECK(p.jacobian_nonzeros() < p.num_constraints() * 10 + 3 * (n + 1));
@@ -127,6 +128,34 @@ TEST_CASE("dig problem: sizes, row families and sparsity", "[dig]") {
   window.heel_lines = 4;
   DigProblem q(model, flat(-0.4), 0.0, window);
   CHECK(q.row_count(DigConstraint::heel) == 4 * n - 6);
+
+  // Bounded steps: one row per segment, |E_k − E_{k−1}|² against the tip of the model itself.
+  DigOptions bounded = o;
+  bounded.max_step = 0.3;
+  DigProblem b(model, flat(-0.4), 0.0, bounded);
+  REQUIRE(b.row_count(DigConstraint::step_length) == n);
+  CHECK(b.num_constraints() == p.num_constraints() + n);
+  std::mt19937 rng(3u);
+  const Eigen::VectorXd x = random_point(b, rng);
+  Eigen::VectorXd g(b.num_constraints()), gl(b.num_constraints()), gu(b.num_constraints());
+  Eigen::VectorXd xl(b.num_variables()), xu(b.num_variables());
+  REQUIRE(b.constraints(x, g));
+  b.bounds(xl, xu, gl, gu);
+  const auto tip = [&](int k) {
+    const Eigen::Vector4d q_L(0.0, x(3 * k), x(3 * k + 1), x(3 * k + 2));
+    return Eigen::Vector2d(model.tip_pose_from_lengths(q_L).head<2>());
+  };
+  for (int k = 1; k <= n; ++k) {
+    const int r = b.row_offset(DigConstraint::step_length) + k - 1;
+    CHECK(g(r) == Approx((tip(k) - tip(k - 1)).squaredNorm()).epsilon(1e-12));
+    CHECK(gu(r) == Approx(0.09));
+  }
+
+  DigOptions bad = o;
+  bad.max_step = 0.0;
+  CHECK_THROWS_AS(DigProblem(model, flat(-0.4), 0.0, bad), excaplan::invalid_argument);
+  bad.max_step = std::nan("");
+  CHECK_THROWS_AS(DigProblem(model, flat(-0.4), 0.0, bad), excaplan::invalid_argument);
 }
 
 TEST_CASE("dig problem: gradient, Jacobian and Hessian against finite differences", "[dig]") {
@@ -136,6 +165,7 @@ TEST_CASE("dig problem: gradient, Jacobian and Hessian against finite difference
   for (int segments : {20, 7}) {
     DigOptions o;
     o.segments = segments;
+    if (segments == 7) o.max_step = 0.4;  // the step rows too
     DigProblem p(model, terrain, 0.0, o);
     std::mt19937 rng(5u + unsigned(segments));
     for (int r = 0; r < 3; ++r) {

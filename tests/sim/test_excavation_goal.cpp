@@ -218,10 +218,13 @@ TEST_CASE("excavation: a shallow trench dug pass after pass to the end", "[excav
   CHECK(removed == Approx(run.total_volume()).margin(1e-9));  // what left the ground was dumped
   const GoalGap gap = goal_gap(run.surfaces.back(), run.goal);
   CHECK(gap.remaining_area * m.geometry().bucket_width <= 0.05 * v_max + 1e-9);
-  INFO("gap mean |z - goal| " << gap.mean_abs << ", max above " << gap.max_above << ", passes " << run.passes.size());
-  // target_reached promises grade_tolerance everywhere (measured 0.080 m above at worst, at one
-  // point); the mean is the finer measure (measured 7.6 mm).
+  INFO("gap mean |z - goal| " << gap.mean_abs << ", max above " << gap.max_above << ", max below " << gap.max_below
+                               << ", passes " << run.passes.size());
+  // target_reached promises grade_tolerance everywhere (measured 0.044 m above and 0.086 m
+  // below at worst, a wall; 0.080 and 0.086 m with unbounded steps and the C² timing); the mean
+  // is the finer measure (measured 7.3 mm).
   CHECK(gap.max_above <= options.grade_tolerance);
+  CHECK(gap.max_below <= options.grade_tolerance);
   CHECK(gap.mean_abs <= 0.015);
   CHECK(run.passes.size() >= 2);
   CHECK(run.passes.size() <= 5);

@@ -69,6 +69,65 @@ TEST_CASE("spline: interpolates, is C2 and honours its end conditions", "[timing
   CHECK_THROWS_WITH(CubicSpline4::natural({0.0}, {q[0]}), Catch::Contains("two knots"));
 }
 
+TEST_CASE("spline: the shape-preserving spline is C1, interpolates and never overshoots a coordinate",
+          "[timing][spline]") {
+  const std::vector<Eigen::Vector4d> q = wavy_points(8);
+  std::vector<double> t{0.0, 0.3, 0.5, 1.1, 1.4, 2.0, 2.2, 2.9, 3.3};
+  const Eigen::Vector4d v0(0.0, 0.1, 0.05, 0.02), v1(0.0, -0.02, 0.03, 0.0);
+  const CubicSpline4 m = CubicSpline4::monotone(t, q, v0, v1);
+  const CubicSpline4 c = CubicSpline4::clamped(t, q, v0, v1);
+  CHECK(m.shape_preserving());
+  CHECK_FALSE(c.shape_preserving());
+  Eigen::Vector4d p, v, a, pl, vl, al, pr, vr, ar;
+  m.evaluate(t.front(), p, v, a);
+  CHECK(v == v0);
+  m.evaluate(t.back(), p, v, a);
+  CHECK(v == v1);
+  double c2_overshoot = 0.0;
+  for (std::size_t k = 0; k < t.size(); ++k) {
+    m.evaluate(t[k], p, v, a);
+    CHECK((p - q[k]).cwiseAbs().maxCoeff() < 1e-14);
+    if (k > 0 && k + 1 < t.size()) {
+      m.evaluate(t[k] - 1e-9, pl, vl, al);
+      m.evaluate(t[k] + 1e-9, pr, vr, ar);
+      CHECK((vl - vr).cwiseAbs().maxCoeff() < 1e-7);  // C¹ (not C²: no check on a)
+      for (int i = 1; i < 4; ++i) {
+        // A coordinate that turns at a knot stops there.
+        const double d0 = q[k](i) - q[k - 1](i), d1 = q[k + 1](i) - q[k](i);
+        if (d0 * d1 <= 0.0) CHECK(v(i) == 0.0);
+      }
+    }
+    if (k == 0 || k + 2 >= t.size()) continue;  // the prescribed end velocities may overshoot
+    // Between interior knots every coordinate stays within its two knots.
+    for (int j = 1; j < 50; ++j) {
+      const double tj = t[k] + (t[k + 1] - t[k]) * j / 50.0;
+      m.evaluate(tj, p, v, a);
+      Eigen::Vector4d pc;
+      c.evaluate(tj, pc, v, a);
+      for (int i = 1; i < 4; ++i) {
+        const double lo = std::min(q[k](i), q[k + 1](i)), hi = std::max(q[k](i), q[k + 1](i));
+        CHECK(p(i) >= lo - 1e-12);
+        CHECK(p(i) <= hi + 1e-12);
+        c2_overshoot = std::max(c2_overshoot, std::max(lo - pc(i), pc(i) - hi));
+      }
+    }
+  }
+  CHECK(c2_overshoot > 1e-3);  // the C² spline through the same knots does overshoot
+  // Stretched, it stays shape-preserving with the same end velocities.
+  const CubicSpline4 s = m.stretched(1.5);
+  CHECK(s.shape_preserving());
+  CHECK(s.duration() == Approx(1.5 * m.duration()));
+  s.evaluate(s.end_time(), p, v, a);
+  CHECK(v == v1);
+  // The timing rule builds it when asked, and still meets the digging speed.
+  WaypointTimingOptions o;
+  o.shape_preserving = true;
+  const Limits lim;
+  const CubicSpline4 timed = time_waypoints(q, lim, Eigen::Vector4d::Zero(), Eigen::Vector4d::Zero(), o);
+  CHECK(timed.shape_preserving());
+  CHECK(timed.max_velocity_ratio(o.speed_factor * lim.velocity_min, o.speed_factor * lim.velocity_max) <= 1.0 + 1e-9);
+}
+
 TEST_CASE("timing: segment durations follow the velocity limits and the speed factor", "[timing]") {
   const Limits lim;
   WaypointTimingOptions o;

@@ -17,6 +17,7 @@
 
 #include <array>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -53,6 +54,11 @@ struct DigOptions {
   Eigen::Vector3d W_diag = Eigen::Vector3d::Ones();  ///< [boom, arm, bucket] travel weights
   double clearance_min = 5.0 * M_PI / 180.0;    ///< α_min, rad (docs/design.md, section III-A)
   double min_advance = 1e-3;                    ///< x_{k−1} − x_k ≥ this, m ("x decreasing")
+  /// Longest tip step |E_k − E_{k−1}|, m (infinity: no such rows, the paper's NLP). The swept
+  /// volume and the target rows see the path only at its waypoints; the timed spline between
+  /// two waypoints far apart bends away from their chord (16 cm below a grading floor over a
+  /// 1.6 m step), so the pass planner bounds the step.
+  double max_step = std::numeric_limits<double>::infinity();
   bool exact_hessian = true;                    ///< false: Ipopt uses limited-memory BFGS
   /// Heel rows of the NLP per waypoint: the lines of the last heel_lines cut segments (0: all
   /// of them, docs/design.md, section III-A). A positive value relaxes the problem; plan_dig uses
@@ -75,12 +81,13 @@ enum class DigConstraint : int {
   x_decreasing,         ///< x_k − x_{k−1} ≤ −min_advance, k = 1 … n₂
   theta_nondecreasing,  ///< θ_k − θ_{k−1} ≥ 0, k = 1 … n₂
   theta_max,            ///< θ_n₂ ≤ π (with θ non-decreasing: every θ_k)
+  step_length,          ///< |E_k − E_{k−1}|² ≤ max_step², k = 1 … n₂ (m²; no rows when max_step = ∞)
   clearance,            ///< α_k ≥ α_min (sine product form, m²), k = 0 … n₂−1
   heel,                 ///< H_k on or above the line E_{j−1}E_j (m²), 1 ≤ j ≤ k ≤ n₂
   swept_volume,         ///< V_swept − V ≥ 0
   capacity,             ///< V_cap(θ_n₂) − V ≥ 0
 };
-inline constexpr int kDigConstraintFamilies = 11;
+inline constexpr int kDigConstraintFamilies = 12;
 
 /// @brief Name of a constraint family, e.g. "clearance".
 inline const char* to_string(DigConstraint c) noexcept {
@@ -92,6 +99,7 @@ inline const char* to_string(DigConstraint c) noexcept {
     case DigConstraint::x_decreasing: return "x_decreasing";
     case DigConstraint::theta_nondecreasing: return "theta_nondecreasing";
     case DigConstraint::theta_max: return "theta_max";
+    case DigConstraint::step_length: return "step_length";
     case DigConstraint::clearance: return "clearance";
     case DigConstraint::heel: return "heel";
     case DigConstraint::swept_volume: return "swept_volume";
@@ -116,6 +124,8 @@ inline void validate_dig_options(const global::DigOptions& o) {
     raise("dig: DigOptions::clearance_min must lie in [0, pi/2) rad");
   if (!std::isfinite(o.min_advance) || !(o.min_advance >= 0.0))
     raise("dig: DigOptions::min_advance must be non-negative and finite");
+  if (std::isnan(o.max_step) || !(o.max_step > 0.0))
+    raise("dig: DigOptions::max_step must be positive (infinity: unbounded)");
   if (o.heel_lines < 0) raise("dig: DigOptions::heel_lines must not be negative");
   if (o.heel_screen < 0) raise("dig: DigOptions::heel_screen must not be negative");
 }
@@ -133,6 +143,7 @@ namespace excaplan::global {
 /// - x_0 ≤ x_max and x_n₂ ≥ x_min; x_k ≤ x_{k−1} − min_advance (digging toward the cabin), so
 ///   every x_k lies in [x_min, x_max];
 /// - θ_k ≥ θ_{k−1} and θ_n₂ ≤ π, so every θ_k ≤ π;
+/// - with a finite DigOptions::max_step, |E_k − E_{k−1}|² ≤ max_step², k = 1 … n₂;
 /// - clearance, k = 0 … n₂−1: with the backward path direction b_k = −(E_{k+1} − E_k) and the
 ///   bottom line u_k = H_k − E_k (|u_k| = ℓ fixed by the bucket), the signed clearance angle is
 ///   α_k = atan2(cross(b_k, u_k), b_k · u_k), positive when H_k lies on the uncut (upper)

@@ -14,6 +14,7 @@
 #include <cstring>
 #include <initializer_list>
 #include <limits>
+#include <utility>
 #include <vector>
 
 namespace excaplan::global {
@@ -123,6 +124,10 @@ EXCAPLAN_INLINE void DigProblem::bounds(Eigen::Ref<Eigen::VectorXd> x_lower, Eig
       case DigConstraint::theta_max:
         lo = -inf;
         hi = M_PI;
+        break;
+      case DigConstraint::step_length:
+        lo = -inf;
+        hi = options_.max_step * options_.max_step;
         break;
       default: break;
     }
@@ -312,6 +317,9 @@ EXCAPLAN_INLINE void DigProblem::build_rows() {
   for (int k = 1; k <= n_; ++k) add(DigConstraint::theta_nondecreasing, k, 0, {k - 1, k}, false);
   family(DigConstraint::theta_max);
   add(DigConstraint::theta_max, n_, 0, {n_}, false);
+  family(DigConstraint::step_length);
+  if (std::isfinite(options_.max_step))
+    for (int k = 1; k <= n_; ++k) add(DigConstraint::step_length, k, 0, {k - 1, k}, false);
   family(DigConstraint::clearance);
   for (int k = 0; k < n_; ++k) add(DigConstraint::clearance, k, 0, {k, k + 1}, false);
   family(DigConstraint::heel);
@@ -404,6 +412,27 @@ EXCAPLAN_INLINE void DigProblem::evaluate_row(int r, int order, const Eigen::Ref
       t.value = yk(DigWaypoint::kTheta);
       const int a = t.add(k, DigWaypoint::kTheta);
       if (order >= 1) t.gradient(a) = 1.0;
+      break;
+    }
+    case DigConstraint::step_length: {
+      const auto& yp = waypoints_[size_t(k - 1)].y;
+      const double dx = yk(DigWaypoint::kTipX) - yp(DigWaypoint::kTipX);
+      const double dz = yk(DigWaypoint::kTipZ) - yp(DigWaypoint::kTipZ);
+      t.value = dx * dx + dz * dz;
+      const int a = t.add(k, DigWaypoint::kTipX), b = t.add(k - 1, DigWaypoint::kTipX);
+      const int c = t.add(k, DigWaypoint::kTipZ), d = t.add(k - 1, DigWaypoint::kTipZ);
+      if (order >= 1) {
+        t.gradient(a) = 2.0 * dx;
+        t.gradient(b) = -2.0 * dx;
+        t.gradient(c) = 2.0 * dz;
+        t.gradient(d) = -2.0 * dz;
+      }
+      if (order >= 2) {
+        for (const auto& [i, j] : {std::pair{a, b}, std::pair{c, d}}) {
+          t.hessian(i, i) = t.hessian(j, j) = 2.0;
+          t.hessian(i, j) = t.hessian(j, i) = -2.0;
+        }
+      }
       break;
     }
     case DigConstraint::clearance:

@@ -49,6 +49,12 @@ struct ExcavationOptions {
   /// false: every pass plans on the whole dig region down to the target, as the paper's single
   /// dig does (the first pass on the task's own terrain, later ones on the ground as cut).
   bool pass_planning = true;
+  /// With pass planning, the dig NLP's longest tip step (DigOptions::max_step, the smaller of
+  /// the two), m: between waypoints far apart the timed reference leaves the floor.
+  double dig_max_step = 0.3;
+  /// With pass planning, the dig reference is the shape-preserving spline
+  /// (WaypointTimingOptions::shape_preserving), which does not bend past the floor at a corner.
+  bool shape_preserving_dig = true;
   double settle_time = 1.0;         ///< closed loop kept running after the global plan ends, s
   double grade_tolerance = 0.10;    ///< target_reached: every point within this of the goal, m
   double remaining_fraction = 0.05; ///< target_reached: soil above the goal below this × V_max

@@ -43,6 +43,7 @@ EXCAPLAN_INLINE void ExcavationOptions::check() const {
     detail::raise("ExcavationOptions: window_retries must lie in [0, 100]");
   if (!(positive(terrain_spacing) && terrain_spacing >= 1e-3))
     detail::raise("ExcavationOptions: terrain_spacing must be at least 1 mm");
+  if (!(dig_max_step > 0.0)) detail::raise("ExcavationOptions: dig_max_step must be positive (infinity: unbounded)");
   goal.check();
   pass.check();
   layer_force.check();
@@ -116,7 +117,12 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   const double soil_before = detail::soil_total(plant, width);
 
   global::GlobalTask task = first_task;
-  const global::GlobalPlanner planner(model, options.planner);
+  global::GlobalPlannerOptions planner_options = options.planner;
+  if (options.pass_planning) {
+    planner_options.dig.max_step = std::min(planner_options.dig.max_step, options.dig_max_step);
+    planner_options.timing.shape_preserving = planner_options.timing.shape_preserving || options.shape_preserving_dig;
+  }
+  const global::GlobalPlanner planner(model, planner_options);
   std::unique_ptr<GlobalReference> reference;
   std::unique_ptr<ClosedLoop> loop;
   const int pass_limit = options.passes > 0 ? options.passes : options.max_auto_passes;
@@ -190,7 +196,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       replan(plain);
       if (!succeeded(r.plan) && r.plan.status == nlp::Status::max_iterations) {
         // A cut ground can leave the dig NLP slow rather than infeasible: a longer budget once.
-        global::GlobalPlannerOptions patient = options.planner;
+        global::GlobalPlannerOptions patient = planner_options;
         patient.dig.solver.max_iterations *= 4;
         global::GlobalPlan again = global::GlobalPlanner(model, patient).plan(task, options.backend);
         r.plan_time += again.plan_time;

@@ -60,6 +60,21 @@ class CubicSpline4 {
     return s;
   }
 
+  /// @brief The C¹ shape-preserving spline with q̇(t_0) = v_start and q̇(t_n) = v_end: the
+  ///        interior knot velocities by the Fritsch–Butland rule per coordinate (zero where a
+  ///        coordinate turns, a weighted harmonic mean of the two slopes otherwise), so that no
+  ///        coordinate overshoots its knots. The dig of a grading pass needs it: the C² spline
+  ///        bends past a corner of the path, below the floor (docs/excavation.md).
+  /// @throws as clamped().
+  static CubicSpline4 monotone(std::vector<double> times, std::vector<Eigen::Vector4d> points,
+                               const Eigen::Vector4d& v_start, const Eigen::Vector4d& v_end) {
+    CubicSpline4 s(std::move(times), std::move(points));
+    if (!v_start.allFinite() || !v_end.allFinite()) detail::raise("CubicSpline4: end velocities must be finite");
+    s.shape_preserving_ = true;
+    s.solve_monotone(v_start, v_end);
+    return s;
+  }
+
   /// @brief The natural spline (q̈ = 0 at both ends). @throws as clamped().
   static CubicSpline4 natural(std::vector<double> times, std::vector<Eigen::Vector4d> points) {
     CubicSpline4 s(std::move(times), std::move(points));
@@ -68,6 +83,8 @@ class CubicSpline4 {
   }
 
   bool empty() const noexcept { return t_.empty(); }
+  /// @brief Made by monotone() (C¹), not by clamped() or natural() (C²).
+  bool shape_preserving() const noexcept { return shape_preserving_; }
   int num_knots() const noexcept { return int(t_.size()); }
   double start_time() const noexcept { return t_.empty() ? 0.0 : t_.front(); }
   double end_time() const noexcept { return t_.empty() ? 0.0 : t_.back(); }
@@ -120,10 +137,11 @@ class CubicSpline4 {
   }
 
   /// @brief The spline with every time t_0 + s (t − t_0) for s > 0 and the same end
-  ///        velocities (a clamped spline again; interior velocities change).
+  ///        velocities (of the same kind again; interior velocities change).
   CubicSpline4 stretched(double s) const {
     std::vector<double> t(t_.size());
     for (std::size_t k = 0; k < t_.size(); ++k) t[k] = t_.front() + s * (t_[k] - t_.front());
+    if (shape_preserving_) return monotone(std::move(t), q_, m_.front(), m_.back());
     return clamped(std::move(t), q_, m_.front(), m_.back());
   }
 
@@ -181,6 +199,21 @@ class CubicSpline4 {
       m_[std::size_t(k)] = (rhs.col(k) - upper(k) * m_[std::size_t(k + 1)]) / diag(k);
     if (v_start) m_.front() = *v_start;  // exact, not up to rounding
     if (v_end) m_.back() = *v_end;
+  }
+
+  void solve_monotone(const Eigen::Vector4d& v_start, const Eigen::Vector4d& v_end) {
+    const std::size_t n = t_.size() - 1;
+    m_.assign(t_.size(), Eigen::Vector4d::Zero());
+    m_.front() = v_start;
+    m_.back() = v_end;
+    for (std::size_t k = 1; k < n; ++k) {
+      const double h0 = t_[k] - t_[k - 1], h1 = t_[k + 1] - t_[k];
+      for (int i = 0; i < 4; ++i) {
+        const double d0 = (q_[k](i) - q_[k - 1](i)) / h0, d1 = (q_[k + 1](i) - q_[k](i)) / h1;
+        if (!(d0 * d1 > 0.0)) continue;
+        m_[k](i) = 3.0 * (h0 + h1) / ((2.0 * h1 + h0) / d0 + (h1 + 2.0 * h0) / d1);
+      }
+    }
   }
 
   template <typename Ratio>
@@ -259,6 +292,7 @@ class CubicSpline4 {
   std::vector<double> t_;
   std::vector<Eigen::Vector4d> q_;
   std::vector<Eigen::Vector4d> m_;
+  bool shape_preserving_ = false;
 };
 
 /// @brief Settings of the phase-2 timing.
@@ -274,6 +308,9 @@ struct WaypointTimingOptions {
   double min_segment_duration = 0.05;
   /// At most this many stretch passes to bring the spline's velocity within the limits.
   int max_stretch_passes = 20;
+  /// false: the clamped C² spline (the paper's); true: CubicSpline4::monotone (C¹), whose
+  /// cylinders never overshoot their waypoints, so the tip stays near the waypoints' path.
+  bool shape_preserving = false;
 };
 
 /// @brief Segment durations h_1 … h_n of the timing rule (see the file comment).
@@ -327,7 +364,8 @@ inline CubicSpline4 time_waypoints(const std::vector<Eigen::Vector4d>& points, c
   };
   if (!within(v_start) || !within(v_end))
     detail::raise("waypoint timing: the end velocities must be finite and within the velocity limits");
-  CubicSpline4 s = CubicSpline4::clamped(knot_times(h), points, v_start, v_end);
+  CubicSpline4 s = options.shape_preserving ? CubicSpline4::monotone(knot_times(h), points, v_start, v_end)
+                                            : CubicSpline4::clamped(knot_times(h), points, v_start, v_end);
   const Eigen::Vector4d vmin = options.speed_factor * limits.velocity_min;
   const Eigen::Vector4d vmax = options.speed_factor * limits.velocity_max;
   // The prescribed end velocities cannot be slowed down by stretching: never ask for less.
