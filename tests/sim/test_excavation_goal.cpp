@@ -140,10 +140,33 @@ TEST_CASE("pass planner: far-to-near windows of about one bucket, floors at the 
   // The window holds about fill × V_max: a layer of layer_depth − floor_margin... as the floor says.
   CHECK(w.area == Approx(std::max(t.surface.integral(w.x_lo, w.x_hi) - t.target.integral(w.x_lo, w.x_hi), 0.0)));
   CHECK(w.area >= 0.8 * o.fill * capacity_area);
-  for (double x = w.x_lo; x <= w.x_hi; x += 0.01) {
-    const double expected = std::min(std::max(g.height(x) + o.floor_margin, -o.layer_depth), -1e-3);
+  // The floor: goal + floor_margin, kept wall_margin off the walls (the highest goal within
+  // wall_margin, sampled finely here), and at most a layer deep.
+  const auto highest_goal = [&](double x, double reach) {
+    double z = g.height(x);
+    for (int j = -40; j <= 40; ++j) z = std::max(z, g.height(x + reach * j / 40.0));
+    return z;
+  };
+  for (double x = w.x_lo; x <= w.x_hi - o.spacing; x += 0.01) {  // the last cell may be lowered (crossing)
+    const double expected =
+        std::min(std::max(highest_goal(x, o.wall_margin) + o.floor_margin, -o.layer_depth), -1e-3);
     CHECK(t.target.value(x) == Approx(expected).margin(0.02));
+    // On the far wall that is wall_margin · tan(75°) ≈ 19 cm above the goal itself.
+    if (x > g.departures.back().first + 0.1 && x < w.x_hi - 0.1)
+      CHECK(t.target.value(x) > g.height(x) + o.floor_margin + 0.15);
   }
+  // A wall wider than the overlap (3 m deep, 0.8 m at 75°): the window still reaches the
+  // region's end, so that no band of soil is left on the wall's top.
+  const ExcavationGoal deep = achievable_goal(m, flat_task(3.0, 4.5, 9.5), ground, 0.0);
+  REQUIRE(deep.departures.back().second - deep.departures.back().first > o.overlap + 0.2);
+  PassWindow wd;
+  Terrain td;
+  REQUIRE(plan_next_pass(ground, deep, capacity_area, o, wd, td));
+  CHECK(wd.x_hi == Approx(deep.x_max).margin(1e-9));
+  PassPlannerOptions near = o;
+  near.overlap = 0.1;  // then the rest of the wall lies beyond another overlap: left for later
+  REQUIRE(plan_next_pass(ground, deep, capacity_area, near, wd, td));
+  CHECK(wd.x_hi < deep.x_max - 0.1);
   // Nothing left above the goal: no pass.
   PassWindow none;
   Terrain unused;
@@ -251,6 +274,21 @@ TEST_CASE("excavation: max_passes and stalled are reported", "[excavation][multi
   CHECK(stalled.passes.size() == 2);
   CHECK_THAT(stalled.message, Catch::Contains("passes 1 and 2"));
   CHECK_FALSE(stalled.ok());
+  // A window whose pass removed too little is set aside: the second pass digs elsewhere (it may
+  // reach back over the first by the overlap, as after a failed plan). A plant that neither cuts
+  // nor fills its bucket leaves the ground as it was, so without that rule the second pass
+  // would plan the very same window.
+  options.stall_fraction = 0.1;
+  options.plant.terrain_cut = options.plant.payload = false;
+  const ExcavationResult idle = simulate_excavation(m, deeper, options);
+  CHECK(idle.status == ExcavationStatus::stalled);
+  REQUIRE(idle.passes.size() == 2);
+  CHECK(idle.passes[0].removed_volume == 0.0);
+  const PassWindow& w1 = idle.passes[0].window;
+  const PassWindow& w2 = idle.passes[1].window;
+  INFO("windows [" << w1.x_lo << ", " << w1.x_hi << "] and [" << w2.x_lo << ", " << w2.x_hi << "]");
+  CHECK(w2.x_hi <= w1.x_lo + options.pass.overlap + 0.06);
+  CHECK(w2.x_lo < w1.x_lo - 0.3);
   // Nothing to dig: reached before any pass.
   task.terrain = flat_task(0.0, 6.5, 9.0);
   const ExcavationResult nothing = simulate_excavation(m, task, deterministic(0));

@@ -128,6 +128,15 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   const int pass_limit = options.passes > 0 ? options.passes : options.max_auto_passes;
   int small_passes = 0;
   std::vector<PassWindow> avoid;  // windows whose plans failed, set aside until a pass succeeds
+  // Windows whose last pass removed less than stall_fraction of a bucket (the dig's local
+  // optimum there is poor, or the soil is out of its reach): dig elsewhere first, until a pass
+  // removes more; when nothing else is left they come back.
+  std::vector<PassWindow> unproductive;
+  const auto set_aside = [&]() {
+    std::vector<PassWindow> all = avoid;
+    all.insert(all.end(), unproductive.begin(), unproductive.end());
+    return all;
+  };
   const SoilModel site_soil(options.planning_soil.value_or(options.plant.parameters.soil), model.parameters());
   std::optional<HeightProfile> depth_cap;  // this pass's force-limited layer depth
   double t = 0.0;
@@ -145,8 +154,11 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       r.window.x_lo = region.x_min;
       r.window.x_hi = region.x_max;
       r.window.layer_depth = std::numeric_limits<double>::infinity();
-    } else if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, r.window, pass_terrain, {},
-                               cap)) {
+    } else if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, r.window, pass_terrain,
+                               unproductive, cap) &&
+               (unproductive.empty() || (unproductive.clear(), !plan_next_pass(plant.terrain(), result.goal,
+                                                                                v_max / width, options.pass, r.window,
+                                                                                pass_terrain, {}, cap)))) {
       // Nothing thicker than done_tolerance is left above the goal; only over-digging can
       // still put the grade out of tolerance, and no pass can fill it.
       const GoalGap gap = goal_gap(plant.terrain(), result.goal);
@@ -175,7 +187,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     // coarser, smoother one when the plan failed.
     const auto replan = [&](const PassPlannerOptions& po) {
       PassWindow w;
-      if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, avoid, cap)) return;
+      if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, set_aside(), cap)) return;
       task.terrain = pass_terrain;
       global::GlobalPlan again = planner.plan(task, options.backend);
       r.plan_time += again.plan_time;
@@ -208,7 +220,8 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       for (int k = 0; k < options.window_retries && !succeeded(r.plan); ++k) {
         avoid.push_back(r.window);
         PassWindow w;
-        if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, w, pass_terrain, avoid, cap))
+        if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, w, pass_terrain, set_aside(),
+                            cap))
           break;
         task.terrain = pass_terrain;
         global::GlobalPlan again = planner.plan(task, options.backend);
@@ -262,6 +275,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       result.status = ExcavationStatus::target_reached;
       done = true;
     } else if (p.removed_volume < options.stall_fraction * v_max) {
+      unproductive.push_back(p.window);
       if (++small_passes >= 2) {
         result.status = ExcavationStatus::stalled;
         result.message = "passes " + std::to_string(pass - 1) + " and " + std::to_string(pass) + " each removed less than " +
@@ -270,6 +284,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       }
     } else {
       small_passes = 0;
+      unproductive.clear();
     }
     if (!done && pass == pass_limit) result.status = ExcavationStatus::max_passes;
   }

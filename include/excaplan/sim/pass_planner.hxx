@@ -22,6 +22,9 @@ EXCAPLAN_INLINE void PassPlannerOptions::check() const {
   if (!(std::isfinite(overlap) && overlap >= 0.0)) detail::raise("PassPlannerOptions: overlap must be non-negative");
   if (!(std::isfinite(floor_margin) && floor_margin >= 0.0))
     detail::raise("PassPlannerOptions: floor_margin must be non-negative");
+  if (!(std::isfinite(wall_margin) && wall_margin >= 0.0 && std::isfinite(grading_wall_margin) &&
+        grading_wall_margin >= 0.0))
+    detail::raise("PassPlannerOptions: wall_margin and grading_wall_margin must be non-negative");
   if (!(std::isfinite(grading_margin) && grading_margin >= 0.0))
     detail::raise("PassPlannerOptions: grading_margin must be non-negative");
   if (!(positive(grading_window) && grading_window >= min_window))
@@ -76,6 +79,13 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   // happens there and leaves no ridge against the previous pass.
   std::ptrdiff_t hi = far;
   while (hi + 1 < std::ptrdiff_t(xs.size()) && xs[size_t(hi + 1)] - xs[size_t(far)] <= o.overlap + 1e-9) ++hi;
+  // Soil left within another overlap of the far end (the top of a wall) comes along: left
+  // there, it would stand as a tall face beside every later dive.
+  std::ptrdiff_t end = hi;
+  while (end + 1 < std::ptrdiff_t(xs.size()) && rs[size_t(end + 1)] > o.done_tolerance &&
+         xs[size_t(end + 1)] - xs[size_t(hi)] <= o.overlap + 1e-9)
+    ++end;
+  if (end + 1 == std::ptrdiff_t(xs.size())) hi = end;
   // Too short a strip (the end of a layer): widen it, first away from the cabin.
   while (xs[size_t(hi)] - xs[size_t(lo)] < o.min_window && (hi + 1 < std::ptrdiff_t(xs.size()) || lo > 0)) {
     if (hi + 1 < std::ptrdiff_t(xs.size())) ++hi;
@@ -100,7 +110,10 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
     const double xi = w.x_lo + h * double(i);
     s(i) = ground.height(xi);
     // At least 1 mm below the ground, so that the floor stays under the surface between knots.
-    const double floor = goal.height(xi) + (w.grading ? o.grading_margin : o.floor_margin);
+    const double reach = w.grading ? o.grading_wall_margin : o.wall_margin;
+    double highest = goal.height(xi);
+    for (int j = -4; j <= 4; ++j) highest = std::max(highest, goal.height(xi + 0.25 * reach * j));
+    const double floor = highest + (w.grading ? o.grading_margin : o.floor_margin);
     f(i) = std::min(std::max(floor, s(i) - layer(xi)), s(i) - 1e-3);
   }
   const HeightField surface(w.x_lo, h, s, "pass surface");
