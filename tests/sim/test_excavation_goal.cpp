@@ -162,7 +162,7 @@ TEST_CASE("pass planner: far-to-near windows of about one bucket, floors at the 
   PassWindow wd;
   Terrain td;
   REQUIRE(plan_next_pass(ground, deep, capacity_area, o, wd, td));
-  CHECK(wd.x_hi == Approx(deep.x_max).margin(1e-9));
+  CHECK(wd.x_hi >= deep.x_max - 0.06);  // its last node has no layer soil (wall_margin)
   PassPlannerOptions near = o;
   near.overlap = 0.1;  // then the rest of the wall lies beyond another overlap: left for later
   REQUIRE(plan_next_pass(ground, deep, capacity_area, near, wd, td));

@@ -58,6 +58,12 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   const double r_max = *std::max_element(rs.begin(), rs.end());
   if (r_max <= o.done_tolerance) return false;
   const double dx = xs[1] - xs[0];
+  // The highest goal within `reach` of x: the goal kept that far off its walls.
+  const auto wall_goal = [&](double x, double reach) {
+    double z = goal.height(x);
+    for (int j = -4; j <= 4; ++j) z = std::max(z, goal.height(x + 0.25 * reach * j));
+    return z;
+  };
   const double d = o.layer_depth;
   const auto cap = [&](double x) { return depth_cap != nullptr ? std::min(d, depth_cap->height(x)) : d; };
 
@@ -79,13 +85,19 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   // happens there and leaves no ridge against the previous pass.
   std::ptrdiff_t hi = far;
   while (hi + 1 < std::ptrdiff_t(xs.size()) && xs[size_t(hi + 1)] - xs[size_t(far)] <= o.overlap + 1e-9) ++hi;
-  // Soil left within another overlap of the far end (the top of a wall) comes along: left
-  // there, it would stand as a tall face beside every later dive.
+  // Layer soil left within another overlap of the far end (the top of a wall) comes along:
+  // left there, it would stand as a tall face beside every later dive. A wall already down to
+  // its layer floor does not: the dive would run down all of it for nothing.
+  const auto layer_soil = [&](std::ptrdiff_t k) {  // rs is 0 where set aside
+    return rs[size_t(k)] > 0.0 &&
+           ground.height(xs[size_t(k)]) - (wall_goal(xs[size_t(k)], o.wall_margin) + o.floor_margin) > o.done_tolerance;
+  };
   std::ptrdiff_t end = hi;
-  while (end + 1 < std::ptrdiff_t(xs.size()) && rs[size_t(end + 1)] > o.done_tolerance &&
-         xs[size_t(end + 1)] - xs[size_t(hi)] <= o.overlap + 1e-9)
+  while (end + 1 < std::ptrdiff_t(xs.size()) && layer_soil(end + 1) && xs[size_t(end + 1)] - xs[size_t(hi)] <= o.overlap + 1e-9)
     ++end;
-  if (end + 1 == std::ptrdiff_t(xs.size())) hi = end;
+  bool rest_clear = true;
+  for (std::ptrdiff_t k = end + 1; k < std::ptrdiff_t(xs.size()); ++k) rest_clear = rest_clear && !layer_soil(k);
+  if (rest_clear) hi = end;
   // Too short a strip (the end of a layer): widen it, first away from the cabin.
   while (xs[size_t(hi)] - xs[size_t(lo)] < o.min_window && (hi + 1 < std::ptrdiff_t(xs.size()) || lo > 0)) {
     if (hi + 1 < std::ptrdiff_t(xs.size())) ++hi;
@@ -110,10 +122,8 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
     const double xi = w.x_lo + h * double(i);
     s(i) = ground.height(xi);
     // At least 1 mm below the ground, so that the floor stays under the surface between knots.
-    const double reach = w.grading ? o.grading_wall_margin : o.wall_margin;
-    double highest = goal.height(xi);
-    for (int j = -4; j <= 4; ++j) highest = std::max(highest, goal.height(xi + 0.25 * reach * j));
-    const double floor = highest + (w.grading ? o.grading_margin : o.floor_margin);
+    const double floor = w.grading ? wall_goal(xi, o.grading_wall_margin) + o.grading_margin
+                                   : wall_goal(xi, o.wall_margin) + o.floor_margin;
     f(i) = std::min(std::max(floor, s(i) - layer(xi)), s(i) - 1e-3);
   }
   const HeightField surface(w.x_lo, h, s, "pass surface");
