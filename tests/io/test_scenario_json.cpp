@@ -74,6 +74,22 @@ TEST_CASE("scenario: the shipped files load with the numbers of the paper's scen
   }
 }
 
+TEST_CASE("scenario: the curved-floor and sloped-ground files say what their descriptions say", "[scenario]") {
+  const io::Scenario c = io::load_scenario(scenario_file("curved_floor"));
+  CHECK(c.name == "curved_floor");
+  for (double x : {5.0, 6.0, 7.0, 8.5, 9.0})
+    CHECK(c.task.terrain.target_height(x) == Approx(-1.5 + 0.12 * (x - 7.0) * (x - 7.0)).margin(1e-12));
+  CHECK(c.task.terrain.surface_height(6.3) == 0.0);
+  const io::Scenario g = io::load_scenario(scenario_file("sloped_ground"));
+  for (double x : {5.0, 7.0, 9.0}) CHECK(g.task.terrain.surface_height(x) == Approx(0.06 * (x - 7.0)).margin(1e-12));
+  CHECK(g.task.terrain.target_height(6.0) == -1.2);
+  for (const io::Scenario* s : {&c, &g}) {
+    CHECK(s->task.terrain.x_min == 5.0);
+    CHECK(s->task.terrain.x_max == 9.0);
+    CHECK_NOTHROW(s->task.terrain.check());
+  }
+}
+
 TEST_CASE("scenario: overrides of soil and friction", "[scenario]") {
   Json j = shallow_json();
   j["soil"] = {{"cohesion", 20000.0}, {"surcharge_from_bucket_fill", false}};
