@@ -93,7 +93,8 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
            ground.height(xs[size_t(k)]) - (wall_goal(xs[size_t(k)], o.wall_margin) + o.floor_margin) > o.done_tolerance;
   };
   std::ptrdiff_t end = hi;
-  while (end + 1 < std::ptrdiff_t(xs.size()) && layer_soil(end + 1) && xs[size_t(end + 1)] - xs[size_t(hi)] <= o.overlap + 1e-9)
+  while (end + 1 < std::ptrdiff_t(xs.size()) && layer_soil(end + 1) &&
+         xs[size_t(end + 1)] - xs[size_t(hi)] <= o.overlap + 1e-9)
     ++end;
   bool rest_clear = true;
   for (std::ptrdiff_t k = end + 1; k < std::ptrdiff_t(xs.size()); ++k) rest_clear = rest_clear && !layer_soil(k);

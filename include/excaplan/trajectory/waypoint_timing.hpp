@@ -39,10 +39,11 @@ inline double velocity_ratio(const Eigen::Vector4d& v, const Eigen::Vector4d& v_
 }
 }  // namespace detail
 
-/// @brief A C² cubic spline q(t) in R⁴ through knots (t_k, q_k), k = 0…n, with prescribed
-///        velocities at both ends (clamped spline) or zero acceleration there (natural spline).
-///        Piecewise cubic Hermite with the knot velocities solved from C² continuity
-///        (tridiagonal system). Evaluation is noexcept and allocation-free; t is clamped to
+/// @brief A cubic spline q(t) in R⁴ through knots (t_k, q_k), k = 0…n: C² with prescribed
+///        velocities at both ends (clamped spline) or zero acceleration there (natural spline),
+///        or C¹ and shape-preserving with prescribed end velocities (monotone()). Piecewise
+///        cubic Hermite; the C² knot velocities are solved from C² continuity (tridiagonal
+///        system). Evaluation is noexcept and allocation-free; t is clamped to
 ///        [t_0, t_n] (position, velocity and acceleration of the nearest end).
 class CubicSpline4 {
  public:
@@ -63,8 +64,8 @@ class CubicSpline4 {
   /// @brief The C¹ shape-preserving spline with q̇(t_0) = v_start and q̇(t_n) = v_end: the
   ///        interior knot velocities by the Fritsch–Butland rule per coordinate (zero where a
   ///        coordinate turns, a weighted harmonic mean of the two slopes otherwise), so that no
-  ///        coordinate overshoots its knots. The dig of a grading pass needs it: the C² spline
-  ///        bends past a corner of the path, below the floor (docs/excavation.md).
+  ///        coordinate overshoots its knots. Pass planning times its digs with it: the C² spline
+  ///        bends past a corner of the path, below the pass's floor (docs/excavation.md).
   /// @throws as clamped().
   static CubicSpline4 monotone(std::vector<double> times, std::vector<Eigen::Vector4d> points,
                                const Eigen::Vector4d& v_start, const Eigen::Vector4d& v_end) {
