@@ -7,6 +7,8 @@
 #include "excaplan/local/global_reference.hpp"
 #include "support/model_fixtures.hpp"
 
+#include "excaplan/env/height_field.hpp"
+
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -138,6 +140,47 @@ TEST_CASE("global: the trajectory is the local planner's reference", "[global][r
     CHECK(p.qddot == s.qddot_L);
     CHECK(p.state() == s.state());
   }
+}
+
+TEST_CASE("global: the transfers keep clear of the task's wider ground beyond the dig region",
+          "[global][ground]") {
+  // A pass's window of a cut site: the ground is cut to -0.6 m over [6.5, 8.6] and stands
+  // intact at 0 beyond it. The dig sees the window only; the approach must see the face too.
+  const Model& m = test::default_model();
+  const HeightField cut = HeightField::from_points({{6.4, -0.6}, {8.7, -0.6}});
+  const HeightField floor = HeightField::from_points({{6.4, -0.9}, {8.7, -0.9}});
+  const HeightField real = HeightField::from_points(
+      {{3.5, 0.0}, {6.45, 0.0}, {6.5, -0.6}, {8.6, -0.6}, {8.65, 0.0}, {11.5, 0.0}});
+  global::GlobalTask task = shallow_task();
+  task.terrain = Terrain(cut, floor, 6.5, 8.6);
+  task.ground = real;
+  const global::GlobalPlanner planner(m, untimed_options());
+  const global::GlobalPlan plan = planner.plan(task, nlp::Backend::ipopt);
+  INFO(plan.message);
+  REQUIRE(plan.success());
+  REQUIRE(plan.has_trajectory);
+  // Tip and heel over the approach, against the real ground at their radius (the ground is a
+  // surface of revolution about the swing axis, TransferGround).
+  const auto lowest_over = [&](const global::GlobalPlan& g) {
+    double lowest = std::numeric_limits<double>::infinity();
+    for (int j = 0; j <= 2000; ++j) {
+      const double t = g.trajectory.phase_end(1) * j / 2000.0;
+      const ChainPose<double> p = chain_pose(m.geometry(), m.joint_angles(g.trajectory.sample(t).q_L));
+      for (const Eigen::Vector2d& point : {p.tip, p.heel}) lowest = std::min(lowest, point(1) - real.value(point(0)));
+    }
+    return lowest;
+  };
+  // Without the wider ground the approach sees the window's edge held level beyond it and
+  // comes down through the intact soil (0.48 m deep, measured). With it, what is left is the
+  // dip between the 16 clearance samples where the curve passes the face's top (7 cm).
+  global::GlobalTask blind = task;
+  blind.ground.reset();
+  const global::GlobalPlan b = planner.plan(blind, nlp::Backend::ipopt);
+  REQUIRE(b.success());
+  const double seen = lowest_over(plan), unseen = lowest_over(b);
+  INFO("lowest clearance over the approach: " << seen << " m with the ground, " << unseen << " m without");
+  CHECK(seen >= -0.1);
+  CHECK(unseen < -0.3);
 }
 
 TEST_CASE("global: bad tasks throw clear errors at set-up", "[global][errors]") {

@@ -51,6 +51,7 @@
 #include <chrono>
 #include <cmath>
 #include <string>
+#include <optional>
 #include <vector>
 
 namespace excaplan::global {
@@ -63,6 +64,10 @@ struct GlobalTask {
   Eigen::Vector4d start_q_theta = Eigen::Vector4d::Zero();  ///< start configuration, at rest
   double dump_swing = M_PI / 2;                       ///< ψ at the dump pose, rad
   Eigen::Vector3d dump_tip{6.0, 3.0, 2.9};            ///< dump tip pose [x, z, θ] in F_C
+  /// The ground the transfers keep the bucket above, wider than the dig region (unset: the
+  /// terrain's surface, held level beyond the region). A pass planned on a window of a cut
+  /// site needs it: beyond the window the ground can stand higher than at the window's edge.
+  std::optional<HeightField> ground;
 };
 
 /// @brief Velocity at the joins of phase 2 with phases 1 and 3.

@@ -159,12 +159,21 @@ EXCAPLAN_INLINE void GlobalPlanner::finish(const GlobalTask& task, nlp::Backend 
   out.dig_spline = time_waypoints(wp, model_.limits(), out.join_velocity_dig_start, out.join_velocity_dig_end,
                                   options_.timing);
 
+  // The transfers' ground: the task's wider one where it has one (its target is unused).
+  Terrain ground = task.terrain;
+  if (task.ground) {
+    const Eigen::VectorXd& x = task.ground->knots();
+    ground.surface = *task.ground;
+    ground.target = HeightField(x, task.ground->heights().array() - 1.0, "transfer floor");
+    ground.x_min = x(0);
+    ground.x_max = x(x.size() - 1);
+  }
   TransferTask approach;
   approach.q_start = out.q_start;
   approach.q_end = wp.front();
   approach.qdot_end = out.join_velocity_dig_start;
   approach.ground.enabled = true;
-  approach.ground.terrain = task.terrain;
+  approach.ground.terrain = ground;
   approach.ground.swing_dig = task.swing_dig;
   approach.ground.contact = GroundContact::end;
   const auto t1 = Clock::now();
@@ -178,7 +187,7 @@ EXCAPLAN_INLINE void GlobalPlanner::finish(const GlobalTask& task, nlp::Backend 
   carry.payload_mass = model_.payload_mass(dig.volume);
   carry.bound_bucket_angle = true;
   carry.ground.enabled = true;
-  carry.ground.terrain = task.terrain;
+  carry.ground.terrain = ground;
   carry.ground.swing_dig = task.swing_dig;
   carry.ground.contact = GroundContact::start;
   for (const Eigen::Vector3d& tip : dig.tip) carry.ground.trench.emplace_back(tip(0), tip(1));

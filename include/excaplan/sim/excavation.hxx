@@ -99,6 +99,19 @@ EXCAPLAN_INLINE Terrain whole_region(const HeightProfile& ground, const Terrain&
   return t;
 }
 
+// The ground the transfers see: the pass's surface over its window, the ground as cut up to
+// 3 m beyond the region elsewhere (TransferGround holds a terrain level beyond its region,
+// which beyond a window's edge can be below the soil standing there).
+EXCAPLAN_INLINE HeightField transfer_ground(const HeightProfile& ground, const Terrain& pass, const Terrain& region) {
+  const double a = std::max(ground.x_start(), std::min(region.x_min, pass.x_min) - 3.0);
+  const double b = std::min(ground.x_end(), std::max(region.x_max, pass.x_max) + 3.0);
+  const Eigen::Index n = std::max<Eigen::Index>(2, Eigen::Index(std::ceil((b - a) / 0.05)) + 1);
+  Eigen::VectorXd x = Eigen::VectorXd::LinSpaced(n, a, b), z(n);
+  for (Eigen::Index i = 0; i < n; ++i)
+    z(i) = x(i) >= pass.x_min && x(i) <= pass.x_max ? pass.surface_height(x(i)) : ground.height(x(i));
+  return HeightField(x, z, "transfer ground");
+}
+
 }  // namespace detail
 
 EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const global::GlobalTask& first_task,
@@ -173,6 +186,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     }
     task.terrain = pass_terrain;
     task.start_q_theta = plant.q_theta();
+    if (options.pass_planning) task.ground = detail::transfer_ground(plant.terrain(), pass_terrain, region);
     r.plan = planner.plan(task, options.backend);
     r.plan_time = r.plan.plan_time;
     // The plan's volume against what its path cuts from the real ground.
