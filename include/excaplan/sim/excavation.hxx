@@ -150,6 +150,19 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     all.insert(all.end(), unproductive.begin(), unproductive.end());
     return all;
   };
+  // The next pass's window away from the unproductive ones, or among them when nothing else
+  // is left.
+  const auto next_window = [&](PassWindow& w, Terrain& t, const HeightProfile* cap) {
+    if (plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, w, t, unproductive, cap)) return true;
+    if (unproductive.empty()) return false;
+    unproductive.clear();
+    return plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, w, t, {}, cap);
+  };
+  // The dig's terrain, and the ground the transfers keep clear of, for a pass's window.
+  const auto use_window = [&](const Terrain& t) {
+    task.terrain = t;
+    if (options.pass_planning) task.ground = detail::transfer_ground(plant.terrain(), t, region);
+  };
   const SoilModel site_soil(options.planning_soil.value_or(options.plant.parameters.soil), model.parameters());
   std::optional<HeightProfile> depth_cap;  // this pass's force-limited layer depth
   double t = 0.0;
@@ -167,11 +180,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       r.window.x_lo = region.x_min;
       r.window.x_hi = region.x_max;
       r.window.layer_depth = std::numeric_limits<double>::infinity();
-    } else if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, r.window, pass_terrain,
-                               unproductive, cap) &&
-               (unproductive.empty() || (unproductive.clear(), !plan_next_pass(plant.terrain(), result.goal,
-                                                                                v_max / width, options.pass, r.window,
-                                                                                pass_terrain, {}, cap)))) {
+    } else if (!next_window(r.window, pass_terrain, cap)) {
       // Nothing thicker than done_tolerance is left above the goal; only over-digging can
       // still put the grade out of tolerance, and no pass can fill it.
       const GoalGap gap = goal_gap(plant.terrain(), result.goal);
@@ -184,9 +193,8 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       }
       break;
     }
-    task.terrain = pass_terrain;
+    use_window(pass_terrain);
     task.start_q_theta = plant.q_theta();
-    if (options.pass_planning) task.ground = detail::transfer_ground(plant.terrain(), pass_terrain, region);
     r.plan = planner.plan(task, options.backend);
     r.plan_time = r.plan.plan_time;
     // The plan's volume against what its path cuts from the real ground.
@@ -202,7 +210,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     const auto replan = [&](const PassPlannerOptions& po) {
       PassWindow w;
       if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, set_aside(), cap)) return;
-      task.terrain = pass_terrain;
+      use_window(pass_terrain);
       global::GlobalPlan again = planner.plan(task, options.backend);
       r.plan_time += again.plan_time;
       ++r.replans;
@@ -237,7 +245,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
         if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, options.pass, w, pass_terrain, set_aside(),
                             cap))
           break;
-        task.terrain = pass_terrain;
+        use_window(pass_terrain);
         global::GlobalPlan again = planner.plan(task, options.backend);
         r.plan_time += again.plan_time;
         ++r.replans;
