@@ -114,6 +114,12 @@ inline Vector2<Scalar> rotate(const Scalar& t, const Eigen::MatrixBase<Derived>&
   return Vector2<Scalar>(c * p(0) + s * p(1), -s * p(0) + c * p(1));
 }
 
+/// rotate() for an angle given by its cosine c and sine s, when those are known already.
+template <typename Scalar, typename Derived>
+inline Vector2<Scalar> rotate(const Scalar& c, const Scalar& s, const Eigen::MatrixBase<Derived>& p) {
+  return Vector2<Scalar>(c * p(0) + s * p(1), -s * p(0) + c * p(1));
+}
+
 /// d/dt rotate(t, p) = perp(rotate(t, p)): the derivative of a rotated point.
 template <typename Derived>
 inline Vector2<typename Derived::Scalar> perp(const Eigen::MatrixBase<Derived>& p) {

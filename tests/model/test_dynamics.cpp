@@ -217,3 +217,27 @@ TEST_CASE("AutoDiffScalar through the dynamics equals the analytic dM/dq", "[dyn
     for (int r = 0; r < 4; ++r) CHECK((tau(r).derivatives() - fd.row(r).transpose()).cwiseAbs().maxCoeff() < 1e-3);
   }
 }
+
+TEST_CASE("body-by-body inverse dynamics equals M qddot + h from dM/dq, and its partials", "[dynamics][derivatives]") {
+  ON_BOTH_MACHINES();
+  std::mt19937 rng(36);
+  for (const double payload : {0.0, 2100.0}) {
+    for (const Eigen::Vector4d& q : test::random_joint_angles(25, 36, 0.05)) {
+      const Eigen::Vector4d qd = test::random_velocity(rng, 0.8), qdd = test::random_velocity(rng, 2.0);
+      // Two derivations of the same equations: the mass matrix and its derivatives (Christoffel
+      // form) against each body's Lagrange equations projected on the joints.
+      const Eigen::Vector4d via_mass_matrix =
+          dyn().mass_matrix(q, payload) * qdd + dyn().nonlinear_effects(q, qd, payload);
+      const Eigen::Vector4d tau = dyn().inverse_dynamics(q, qd, qdd, payload);
+      CHECK((tau - via_mass_matrix).cwiseAbs().maxCoeff() < 1e-10 * via_mass_matrix.cwiseAbs().maxCoeff());
+
+      const InverseDynamicsPartials<double> p = dyn().inverse_dynamics_partials(q, qd, qdd, payload);
+      CHECK((p.tau - tau).cwiseAbs().maxCoeff() == 0.0);
+      const Eigen::Matrix4d M = dyn().mass_matrix(q, payload);
+      CHECK((p.M - M).cwiseAbs().maxCoeff() < 1e-10 * M.cwiseAbs().maxCoeff());
+      const Eigen::Matrix4d fd =
+          test::jacobian([&](const Eigen::Vector4d& w) { return dyn().inverse_dynamics(q, w, qdd, payload); }, qd);
+      CHECK((p.dtau_dqdot - fd).cwiseAbs().maxCoeff() < 1e-6 * (1.0 + fd.cwiseAbs().maxCoeff()));
+    }
+  }
+}

@@ -10,9 +10,9 @@
 namespace excaplan {
 
 EXCAPLAN_INLINE void CylinderDynamics::inverse_dynamics_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, const Eigen::Vector4d& v, double payload_mass, InverseDynamicsJacobian& out) const noexcept {
-  // u is quadratic in qdot_L and linear in v, so those columns are analytic from M and dM/dq;
-  // only the dependence on q_L (through the linkage and the configuration) goes through
-  // forward-mode AD, in 4 directions instead of 12.
+  // u is quadratic in qdot_L and linear in v, so those columns are analytic
+  // (JointDynamics::inverse_dynamics_partials); only the dependence on q_L (through the linkage
+  // and the configuration) goes through forward-mode AD, in 4 directions instead of 12.
   using AD = Eigen::AutoDiffScalar<Eigen::Vector4d>;
   Vector4<AD> L;
   for (int j = 0; j < 4; ++j) L(j) = AD(q_L(j), 4, j);
@@ -45,19 +45,12 @@ EXCAPLAN_INLINE void CylinderDynamics::terms_jacobian(const Eigen::Vector4d& q_L
 EXCAPLAN_INLINE Eigen::Matrix4d CylinderDynamics::velocity_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, double payload_mass, Eigen::Matrix4d& M_L) const noexcept {
   const LinkageState<double> s = linkage_.evaluate_lengths(q_L);
   const Eigen::Vector4d jl = s.dtheta_dL(), j2 = s.d2theta_dL2();
-  const Eigen::Vector4d w = jl.cwiseProduct(qdot_L);
-  const MassMatrixDerivatives<double> d = joint_.mass_matrix_derivatives(s.q_theta, payload_mass);
-  // d(C(q, w) w)/dw = Mdot + [dM_m w]_(column m) - [dM_k w]^T_(row k).
-  Eigen::Matrix4d dc_dw = Eigen::Matrix4d::Zero();
-  for (int m = 1; m < 4; ++m) {
-    const Eigen::Vector4d dMw = d.dM[m] * w;
-    dc_dw.noalias() += d.dM[m] * w(m);
-    dc_dw.col(m) += dMw;
-    dc_dw.row(m) -= dMw.transpose();
-  }
-  // h_L = jl .* (M (j2 .* qdot_L^2) + c(q, jl .* qdot_L) + G).
-  const Eigen::Matrix4d dtau = d.M * (2.0 * j2.cwiseProduct(qdot_L)).asDiagonal() + dc_dw * jl.asDiagonal();
-  M_L = jl.asDiagonal() * d.M * jl.asDiagonal();
+  // dtau/dqdot does not depend on qddot: evaluate at rest acceleration.
+  const InverseDynamicsPartials<double> p =
+      joint_.inverse_dynamics_partials(s.q_theta, jl.cwiseProduct(qdot_L), Eigen::Vector4d::Zero(), payload_mass);
+  // h_L = jl .* tau(q, jl .* qdot_L, j2 .* qdot_L^2).
+  const Eigen::Matrix4d dtau = p.M * (2.0 * j2.cwiseProduct(qdot_L)).asDiagonal() + p.dtau_dqdot * jl.asDiagonal();
+  M_L = jl.asDiagonal() * p.M * jl.asDiagonal();
   return jl.asDiagonal() * dtau;
 }
 

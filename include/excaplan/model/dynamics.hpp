@@ -40,6 +40,14 @@ struct JointSpaceTerms {
   Vector4<Scalar> nonlinear_effects(const Eigen::MatrixBase<D>& qdot) const { return C * qdot + G; }
 };
 
+/// Inverse dynamics tau = M qddot + C qdot + G with its partial derivatives in qdot and qddot.
+template <typename Scalar>
+struct InverseDynamicsPartials {
+  Vector4<Scalar> tau;
+  Matrix4<Scalar> dtau_dqdot;
+  Matrix4<Scalar> M;  ///< dtau/dqddot, the mass matrix
+};
+
 /// Joint-space rigid-body dynamics of one machine. The payload (soil in the bucket) is a point
 /// mass at `payload.com_in_bucket`; its mass is an argument because it changes while digging.
 class JointDynamics {
@@ -58,8 +66,6 @@ class JointDynamics {
   MassMatrixDerivatives<typename Derived::Scalar> mass_matrix_derivatives(
       const Eigen::MatrixBase<Derived>& q, double payload_mass = 0.0) const {
     using Scalar = typename Derived::Scalar;
-    using std::cos;
-    using std::sin;
     const ChainPose<Scalar> pose = chain_pose(geometry_, q);
     MassMatrixDerivatives<Scalar> out;
     Matrix4<Scalar>& M = out.M;
@@ -73,13 +79,13 @@ class JointDynamics {
       const double m = b == 3 ? payload_mass : body.mass;
       if (m == 0.0 && b == 3) continue;
       const int f = b < 3 ? b + 1 : 3;  // the pitch joint that carries the body
-      const Scalar phi = pose.link_angle(f - 1);
+      const Scalar& s = pose.link_sin(f - 1);
+      const Scalar& co = pose.link_cos(f - 1);
       const Vector2<Scalar> c =
-          pose.joint_origin(f) + rotate(phi, Vector2<Scalar>(Scalar(body.com(0)), Scalar(body.com(2))));
+          pose.joint_origin(f) + rotate(co, s, Vector2<Scalar>(Scalar(body.com(0)), Scalar(body.com(2))));
       const double y = body.com(1);
       const double Ixx = body.inertia_about_com(0), Iyy = body.inertia_about_com(1),
                    Izz = body.inertia_about_com(2);
-      const Scalar s = sin(phi), co = cos(phi);
 
       // Lever arms r_j = c - o_j and planar Jacobian columns a_j = perp(r_j).
       std::array<Vector2<Scalar>, 4> r, a;
@@ -181,12 +187,25 @@ class JointDynamics {
     return nonlinear_effects_from(mass_matrix_derivatives(q, payload_mass), qdot);
   }
 
-  /// Inverse dynamics: generalized joint forces M qddot + C qdot + G.
+  /// Inverse dynamics: generalized joint forces M qddot + C qdot + G, body by body (each
+  /// body's Lagrange equations projected on the joints) without forming M or dM/dq, which makes
+  /// it several times cheaper than M qddot + nonlinear_effects() (docs/design.md, The model's
+  /// inverse dynamics).
   template <typename D1, typename D2, typename D3>
   Vector4<typename D1::Scalar> inverse_dynamics(const Eigen::MatrixBase<D1>& q, const Eigen::MatrixBase<D2>& qdot,
                                                 const Eigen::MatrixBase<D3>& qddot, double payload_mass = 0.0) const {
-    const auto d = mass_matrix_derivatives(q, payload_mass);
-    return d.M * qddot + nonlinear_effects_from(d, qdot);
+    InverseDynamicsPartials<typename D1::Scalar> out;
+    body_by_body<false>(q, qdot, qddot, payload_mass, out);
+    return out.tau;
+  }
+
+  /// inverse_dynamics() with dtau/dqdot and M from the same pass (O(bodies x joints^2)).
+  template <typename D1, typename D2, typename D3>
+  InverseDynamicsPartials<typename D1::Scalar> inverse_dynamics_partials(const Eigen::MatrixBase<D1>& q,
+      const Eigen::MatrixBase<D2>& qdot, const Eigen::MatrixBase<D3>& qddot, double payload_mass = 0.0) const {
+    InverseDynamicsPartials<typename D1::Scalar> out;
+    body_by_body<true>(q, qdot, qddot, payload_mass, out);
+    return out;
   }
 
   /// Forward dynamics: qddot = M^-1 (tau - h), tau the generalized joint force J_theta^T u + Delta.
@@ -215,8 +234,8 @@ class JointDynamics {
     for (int b = 0; b < 4; ++b) {
       const double m = b == 3 ? payload_mass : bodies_[b].mass;
       const int f = b < 3 ? b + 1 : 3;
-      const Vector2<Scalar> c = pose.joint_origin(f) +
-          rotate(pose.link_angle(f - 1), Vector2<Scalar>(Scalar(bodies_[b].com(0)), Scalar(bodies_[b].com(2))));
+      const Vector2<Scalar> c = pose.joint_origin(f) + rotate(pose.link_cos(f - 1), pose.link_sin(f - 1),
+          Vector2<Scalar>(Scalar(bodies_[b].com(0)), Scalar(bodies_[b].com(2))));
       V += Scalar(m * gravity_) * c(1);
     }
     return V;
@@ -226,6 +245,99 @@ class JointDynamics {
   double gravity_acceleration() const { return gravity_; }
 
  private:
+  /// tau (and with kPartials dtau/dqdot and M) summed over the bodies. Per body with centre of
+  /// mass c, lever arms r_j = c - o_j, a_j = perp(r_j) = dc/dtheta_j and swing inertia S:
+  ///   tau_j += m a_j . (cddot + g e_z) + Iyy phiddot - 1/2 psidot^2 dS/dtheta_j - m y psiddot a_j,x
+  ///   tau_0 += S psiddot + Sdot psidot - m y cddot_x
+  /// (the Coriolis terms of the off-plane offset y cancel between d/dt dT/dthetadot_j and dT/dtheta_j).
+  template <bool kPartials, typename D1, typename D2, typename D3>
+  void body_by_body(const Eigen::MatrixBase<D1>& q, const Eigen::MatrixBase<D2>& qdot,
+                    const Eigen::MatrixBase<D3>& qddot, double payload_mass,
+                    InverseDynamicsPartials<typename D1::Scalar>& out) const {
+    using Scalar = typename D1::Scalar;
+    const ChainPose<Scalar> pose = chain_pose(geometry_, q);
+    const Scalar& swing_rate = qdot(0);
+    const Scalar& swing_acceleration = qddot(0);
+    // Absolute pitch rates and accelerations of the links (cumulative sums of the joints').
+    Vector4<Scalar> link_rate, link_acceleration;
+    link_rate(0) = Scalar(0);
+    link_acceleration(0) = Scalar(0);
+    for (int j = 1; j < 4; ++j) {
+      link_rate(j) = link_rate(j - 1) + qdot(j);
+      link_acceleration(j) = link_acceleration(j - 1) + qddot(j);
+    }
+    Vector4<Scalar>& tau = out.tau;
+    tau(0) = Scalar(upper_swing_inertia_) * swing_acceleration;
+    tau.template tail<3>().setZero();
+    if constexpr (kPartials) {
+      out.dtau_dqdot.setZero();
+      out.M.setZero();
+      out.M(0, 0) = Scalar(upper_swing_inertia_);
+    }
+
+    for (int b = 0; b < 4; ++b) {
+      const RigidBody& body = bodies_[b];
+      const double m = b == 3 ? payload_mass : body.mass;
+      if (m == 0.0 && b == 3) continue;
+      const int f = b < 3 ? b + 1 : 3;  // the pitch joint that carries the body
+      const Scalar& s = pose.link_sin(f - 1);
+      const Scalar& co = pose.link_cos(f - 1);
+      const Vector2<Scalar> c =
+          pose.joint_origin(f) + rotate(co, s, Vector2<Scalar>(Scalar(body.com(0)), Scalar(body.com(2))));
+      const double y = body.com(1);
+      const double Ixx = body.inertia_about_com(0), Iyy = body.inertia_about_com(1),
+                   Izz = body.inertia_about_com(2);
+
+      // cddot = sum_j a_j qddot_j - sum_j,l r_max(j,l) qdot_j qdot_l; the pairs with
+      // max(j, l) = i sum to W_i^2 - W_(i-1)^2, W the link rates.
+      std::array<Vector2<Scalar>, 4> r, a;
+      Vector2<Scalar> acceleration = Vector2<Scalar>::Zero();
+      for (int j = 1; j <= f; ++j) {
+        r[j] = c - pose.joint_origin(j);
+        a[j] = perp(r[j]);
+        acceleration += a[j] * qddot(j) -
+                        r[j] * (link_rate(j) * link_rate(j) - link_rate(j - 1) * link_rate(j - 1));
+      }
+      const Scalar swing_inertia =
+          Scalar(m) * (c(0) * c(0) + Scalar(y * y)) + Scalar(Ixx) * s * s + Scalar(Izz) * co * co;
+      const Scalar inertia_slope = Scalar(2 * (Ixx - Izz)) * s * co;
+      std::array<Scalar, 4> dS;  // dS/dtheta_j
+      Scalar swing_inertia_rate = Scalar(0);
+      for (int j = 1; j <= f; ++j) {
+        dS[j] = Scalar(2 * m) * c(0) * a[j](0) + inertia_slope;
+        swing_inertia_rate += dS[j] * qdot(j);
+        tau(j) += Scalar(m) * (a[j].dot(acceleration) + Scalar(gravity_) * a[j](1)) +
+                  Scalar(Iyy) * link_acceleration(f) - Scalar(0.5) * swing_rate * swing_rate * dS[j] -
+                  Scalar(m * y) * swing_acceleration * a[j](0);
+      }
+      tau(0) += swing_inertia * swing_acceleration + swing_inertia_rate * swing_rate -
+                Scalar(m * y) * acceleration(0);
+
+      if constexpr (kPartials) {
+        Matrix4<Scalar>& D = out.dtau_dqdot;
+        Matrix4<Scalar>& M = out.M;
+        M(0, 0) += swing_inertia;
+        D(0, 0) += swing_inertia_rate;
+        // dcddot/dqdot_k = -2 (r_k W_k + sum_(i>k) r_i qdot_i).
+        Vector2<Scalar> tail = Vector2<Scalar>::Zero();
+        for (int k = f; k >= 1; --k) {
+          const Vector2<Scalar> dacc = Scalar(-2) * (r[k] * link_rate(k) + tail);
+          tail += r[k] * qdot(k);
+          D(0, k) += swing_rate * dS[k] - Scalar(m * y) * dacc(0);
+          D(k, 0) -= swing_rate * dS[k];
+          M(0, k) -= Scalar(m * y) * a[k](0);
+          for (int j = 1; j <= f; ++j) {
+            D(j, k) += Scalar(m) * a[j].dot(dacc);
+            if (j <= k) M(j, k) += Scalar(m) * a[j].dot(a[k]) + Scalar(Iyy);
+          }
+        }
+      }
+    }
+    if constexpr (kPartials)
+      for (int j = 0; j < 4; ++j)
+        for (int k = 0; k < j; ++k) out.M(j, k) = out.M(k, j);
+  }
+
   Geometry geometry_;
   double gravity_;
   RigidBody upper_;

@@ -21,6 +21,8 @@ struct ChainPose {
   Vector2<Scalar> tip;         ///< T
   Vector2<Scalar> heel;        ///< H
   Vector3<Scalar> link_angle;  ///< absolute angles of boom, arm, bucket (theta_B, +theta_A, +theta_K)
+  Vector3<Scalar> link_cos;    ///< cos(link_angle), kept because the dynamics need them again
+  Vector3<Scalar> link_sin;    ///< sin(link_angle)
 
   /// E = [E_x, E_z, theta].
   Vector3<Scalar> tip_pose() const { return Vector3<Scalar>(tip(0), tip(1), link_angle(2)); }
@@ -35,13 +37,21 @@ struct ChainPose {
 template <typename Derived>
 ChainPose<typename Derived::Scalar> chain_pose(const Geometry& g, const Eigen::MatrixBase<Derived>& q_theta) {
   using Scalar = typename Derived::Scalar;
+  using std::cos;
+  using std::sin;
   ChainPose<Scalar> p;
   p.link_angle << q_theta(1), q_theta(1) + q_theta(2), q_theta(1) + q_theta(2) + q_theta(3);
+  for (int i = 0; i < 3; ++i) {
+    p.link_cos(i) = cos(p.link_angle(i));
+    p.link_sin(i) = sin(p.link_angle(i));
+  }
+  const Vector3<Scalar>& c = p.link_cos;
+  const Vector3<Scalar>& s = p.link_sin;
   p.boom_foot = g.boom_foot_in_cabin.cast<Scalar>();
-  p.arm_pin = p.boom_foot + rotate(p.link_angle(0), Vector2<Scalar>(Scalar(g.boom_length), Scalar(0)));
-  p.bucket_pin = p.arm_pin + rotate(p.link_angle(1), Vector2<Scalar>(Scalar(g.arm_length), Scalar(0)));
-  p.tip = p.bucket_pin + rotate(p.link_angle(2), Vector2<Scalar>(Scalar(g.bucket_length), Scalar(0)));
-  p.heel = p.bucket_pin + rotate(p.link_angle(2), g.bucket_heel_in_bucket.cast<Scalar>());
+  p.arm_pin = p.boom_foot + Scalar(g.boom_length) * Vector2<Scalar>(c(0), -s(0));
+  p.bucket_pin = p.arm_pin + Scalar(g.arm_length) * Vector2<Scalar>(c(1), -s(1));
+  p.tip = p.bucket_pin + Scalar(g.bucket_length) * Vector2<Scalar>(c(2), -s(2));
+  p.heel = p.bucket_pin + rotate(c(2), s(2), g.bucket_heel_in_bucket.cast<Scalar>());
   return p;
 }
 
