@@ -337,6 +337,7 @@ struct StepRecord {
   double wall = 0.0, cpu = 0.0;
   int iterations = 0;
   int polish_steps = 0;
+  int rollouts = 0;
   bool converged = false;
   double solver_violation = 0.0;  ///< the solver's own plan, before the filter
   double violation = 0.0;         ///< the returned plan, recomputed
@@ -373,6 +374,7 @@ class RecoveryLoop {
     if (!p.usable() || p.states.size() < 2) throw std::runtime_error("bench_mpc: unusable recovery plan");
     s.iterations = p.iterations;
     s.polish_steps = p.polish_steps;
+    s.rollouts = p.rollouts;
     s.converged = p.converged();
     s.solver_violation = p.solver_violation.max();
     s.violation = limit_violation(lim, p);
@@ -460,7 +462,7 @@ void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, LocalPlannerOp
   }
   std::vector<double> wall, cpu;
   double iterations = 0.0, max_iterations = 0.0, converged = 0.0, tol = 0.0, sv = 0.0, viol = 0.0;
-  double force = 0.0, flow = 0.0, binding = 0.0, holds = 0.0, polish = 0.0;
+  double force = 0.0, flow = 0.0, binding = 0.0, holds = 0.0, polish = 0.0, rollouts = 0.0;
   for (const StepRecord& r : steps) {
     wall.push_back(r.wall);
     cpu.push_back(r.cpu);
@@ -475,6 +477,7 @@ void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, LocalPlannerOp
     binding += (r.force_binds || r.flow_binds) ? 1.0 : 0.0;
     holds += r.hold ? 1.0 : 0.0;
     polish += r.polish_steps;
+    rollouts += r.rollouts;
   }
   const double n = static_cast<double>(steps.size());
   // Only complete passes count toward the cost.
@@ -501,6 +504,7 @@ void BM_MpcRecovery(benchmark::State& state, RecoveryScenario* s, LocalPlannerOp
   state.counters["bind_flow"] = flow / n;
   state.counters["holds"] = holds;
   state.counters["polish"] = polish / n;
+  state.counters["rollouts"] = rollouts / n;
   state.counters["cost_ratio"] = pass_costs.empty() ? 0.0 : cost / s->converged_cost;
   state.counters["ref_converged"] = s->converged_solved;
 }

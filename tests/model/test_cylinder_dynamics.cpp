@@ -114,6 +114,36 @@ TEST_CASE("inverse_dynamics_jacobian: u = M_L v + h_L and its Jacobians against 
   }
 }
 
+TEST_CASE("inverse_dynamics_jacobian (chain rule on joint-space partials) equals AD through inverse_dynamics", "[cylinder_dynamics][autodiff]") {
+  // Forward-mode AD in all 12 directions through the templated inverse dynamics, an evaluation
+  // that shares no derivative code with the analytic Jacobian. Near the stroke ends too.
+  ON_BOTH_MACHINES();
+  using AD = Eigen::AutoDiffScalar<Eigen::Matrix<double, 12, 1>>;
+  const CylinderDynamics& cd = machine().cylinder_dynamics();
+  std::mt19937 rng(47);
+  for (const double payload : {0.0, 1800.0}) {
+    for (const Eigen::Vector4d& L : test::random_cylinder_lengths(40, 47, 1e-4)) {
+      const Eigen::Vector4d Ld = test::random_velocity(rng, 0.4), v = test::random_velocity(rng, 1.5);
+      Vector4<AD> La, Lda, va;
+      for (int i = 0; i < 4; ++i) {
+        La(i) = AD(L(i), 12, i);
+        Lda(i) = AD(Ld(i), 12, 4 + i);
+        va(i) = AD(v(i), 12, 8 + i);
+      }
+      const Vector4<AD> u = cd.inverse_dynamics(La, Lda, va, payload);
+      CylinderDynamics::InverseDynamicsJacobian J;
+      cd.inverse_dynamics_jacobian(L, Ld, v, payload, J);
+      for (int r = 0; r < 4; ++r) {
+        const Eigen::Matrix<double, 12, 1> g = u(r).derivatives();
+        const double scale = g.cwiseAbs().maxCoeff();
+        CHECK(std::abs(J.u(r) - u(r).value()) < 1e-12 * (1.0 + std::abs(u(r).value())));
+        CHECK((J.du_dx.row(r).transpose() - g.head<8>()).cwiseAbs().maxCoeff() < 1e-10 * scale);
+        CHECK((J.du_dv.row(r).transpose() - g.tail<4>()).cwiseAbs().maxCoeff() < 1e-10 * scale);
+      }
+    }
+  }
+}
+
 TEST_CASE("terms_jacobian: dM_L/dq_L and dh_L/dx against finite differences", "[cylinder_dynamics][derivatives]") {
   ON_BOTH_MACHINES();
   const CylinderDynamics& cd = machine().cylinder_dynamics();

@@ -238,6 +238,14 @@ TEST_CASE("body-by-body inverse dynamics equals M qddot + h from dM/dq, and its 
       const Eigen::Matrix4d fd =
           test::jacobian([&](const Eigen::Vector4d& w) { return dyn().inverse_dynamics(q, w, qdd, payload); }, qd);
       CHECK((p.dtau_dqdot - fd).cwiseAbs().maxCoeff() < 1e-6 * (1.0 + fd.cwiseAbs().maxCoeff()));
+      // dtau/dq against the mass-matrix route differenced, so that no formula is shared.
+      const Eigen::Matrix4d fd_q = test::jacobian(
+          [&](const Eigen::Vector4d& x) {
+            return Eigen::Vector4d(dyn().mass_matrix(x, payload) * qdd + dyn().nonlinear_effects(x, qd, payload));
+          },
+          q);
+      CHECK(p.dtau_dq.col(0).cwiseAbs().maxCoeff() == 0.0);
+      CHECK((p.dtau_dq - fd_q).cwiseAbs().maxCoeff() < 1e-6 * (1.0 + fd_q.cwiseAbs().maxCoeff()));
     }
   }
 }

@@ -8,6 +8,7 @@
 
 using namespace excaplan;
 using excaplan::test::default_model;
+using excaplan::test::machine;
 
 namespace {
 const double kDeg = M_PI / 180.0;
@@ -60,6 +61,41 @@ TEST_CASE("J_theta and its derivative match central finite differences", "[linka
     const Eigen::MatrixXd fd2 = test::jacobian(
         [&](const Eigen::Vector4d& x) { return Eigen::Vector4d(l.evaluate_angles(x).dL_dtheta); }, q);
     CHECK(test::max_relative_error(Eigen::Vector4d(l.evaluate_angles(q).d2L_dtheta2), Eigen::Vector4d(fd2.diagonal())) < 1e-6);
+  }
+}
+
+TEST_CASE("third derivatives of L(theta) and theta(L) match finite differences of the second", "[linkage][derivatives]") {
+  ON_BOTH_MACHINES();
+  const Linkage& l = machine().linkage();
+  for (const Eigen::Vector4d& q : test::random_joint_angles(100, 17, 1e-3)) {
+    const Eigen::MatrixXd fd = test::jacobian(
+        [&](const Eigen::Vector4d& x) { return Eigen::Vector4d(l.evaluate_angles(x).d2L_dtheta2); }, q);
+    const Eigen::Vector4d d3 = l.evaluate_angles(q).d3L_dtheta3;
+    CHECK(d3(0) == 0.0);
+    CHECK((d3 - Eigen::Vector4d(fd.diagonal())).cwiseAbs().maxCoeff() <
+          1e-6 * (1.0 + fd.diagonal().cwiseAbs().maxCoeff()));
+  }
+  for (const Eigen::Vector4d& L : test::random_cylinder_lengths(100, 18, 1e-3)) {
+    const LinkageState<double> s = l.evaluate_lengths(L);
+    // The same linkage state from both directions, then theta'''(L) against differences of theta''.
+    CHECK((s.d3L_dtheta3 - l.evaluate_angles(s.q_theta).d3L_dtheta3).cwiseAbs().maxCoeff() <
+          1e-9 * (1.0 + s.d3L_dtheta3.cwiseAbs().maxCoeff()));
+    const Eigen::MatrixXd fd = test::jacobian(
+        [&](const Eigen::Vector4d& x) { return Eigen::Vector4d(l.evaluate_lengths(x).d2theta_dL2()); }, L);
+    CHECK((s.d3theta_dL3() - Eigen::Vector4d(fd.diagonal())).cwiseAbs().maxCoeff() <
+          1e-6 * (1.0 + fd.diagonal().cwiseAbs().maxCoeff()));
+  }
+}
+
+TEST_CASE("the linkage's cos and sin of the pitch joints are those of its angles", "[linkage]") {
+  ON_BOTH_MACHINES();
+  const Linkage& l = machine().linkage();
+  for (const Eigen::Vector4d& L : test::random_cylinder_lengths(200, 19, 0.0)) {
+    const LinkageState<double> s = l.evaluate_lengths(L);
+    for (int j = 0; j < 3; ++j) {
+      CHECK(std::abs(s.pitch_cos(j) - std::cos(s.q_theta(j + 1))) < 1e-12);
+      CHECK(std::abs(s.pitch_sin(j) - std::sin(s.q_theta(j + 1))) < 1e-12);
+    }
   }
 }
 

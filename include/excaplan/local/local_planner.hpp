@@ -116,6 +116,7 @@ struct LocalPlan {
   int iterations = 0;     ///< DDP iterations (backward passes) of this solve
   int outer_iterations = 0;  ///< multiplier updates
   int polish_steps = 0;      ///< active-set polish steps (AlDdpOptions::polish) taken
+  int rollouts = 0;          ///< the solver's trajectory evaluations (SolveInfo::rollouts)
   double solve_time = 0.0;   ///< wall-clock seconds of the whole plan() call
   double cost = 0.0;         ///< objective of eq. (14) (cost_scale included)
   bool warm_started = false; ///< started from the shifted previous solution

@@ -69,6 +69,7 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
   p.iterations = info.iterations;
   p.outer_iterations = info.outer_iterations;
   p.polish_steps = info.polish_steps;
+  p.rollouts = info.rollouts;
   p.cost = info.cost;
   p.warm_started = warm;
   p.shifted_steps = steps;
@@ -252,6 +253,7 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::reject(Clock::time_point start, d
   p.iterations = 0;
   p.outer_iterations = 0;
   p.polish_steps = 0;
+  p.rollouts = 0;
   p.solve_time = seconds_since(start);
   return p;
 }

@@ -54,7 +54,8 @@ class CylinderDynamics {
     const LinkageState<Scalar> s = linkage_.evaluate_lengths(q_L);
     const Vector4<Scalar> jl = s.dtheta_dL();
     const Vector4<Scalar> qdd = jl.cwiseProduct(qddot_L) + s.d2theta_dL2().cwiseProduct(qdot_L.cwiseProduct(qdot_L));
-    return jl.cwiseProduct(joint_.inverse_dynamics(s.q_theta, jl.cwiseProduct(qdot_L), qdd, payload_mass));
+    return jl.cwiseProduct(joint_.inverse_dynamics(chain_pose(joint_.geometry(), s), jl.cwiseProduct(qdot_L),
+                                                   qdd, payload_mass));
   }
 
   /// u = M_L v + h_L (FL without the disturbance) and its Jacobians with respect to

@@ -40,10 +40,11 @@ struct JointSpaceTerms {
   Vector4<Scalar> nonlinear_effects(const Eigen::MatrixBase<D>& qdot) const { return C * qdot + G; }
 };
 
-/// Inverse dynamics tau = M qddot + C qdot + G with its partial derivatives in qdot and qddot.
+/// Inverse dynamics tau = M qddot + C qdot + G with its partial derivatives.
 template <typename Scalar>
 struct InverseDynamicsPartials {
   Vector4<Scalar> tau;
+  Matrix4<Scalar> dtau_dq;  ///< column 0 is zero: nothing depends on the swing angle
   Matrix4<Scalar> dtau_dqdot;
   Matrix4<Scalar> M;  ///< dtau/dqddot, the mass matrix
 };
@@ -195,16 +196,32 @@ class JointDynamics {
   Vector4<typename D1::Scalar> inverse_dynamics(const Eigen::MatrixBase<D1>& q, const Eigen::MatrixBase<D2>& qdot,
                                                 const Eigen::MatrixBase<D3>& qddot, double payload_mass = 0.0) const {
     InverseDynamicsPartials<typename D1::Scalar> out;
-    body_by_body<false>(q, qdot, qddot, payload_mass, out);
+    body_by_body<false>(chain_pose(geometry_, q), qdot, qddot, payload_mass, out);
     return out.tau;
   }
 
-  /// inverse_dynamics() with dtau/dqdot and M from the same pass (O(bodies x joints^2)).
+  /// inverse_dynamics() at a chain pose computed already (e.g. from a LinkageState).
+  template <typename Scalar, typename D2, typename D3>
+  Vector4<Scalar> inverse_dynamics(const ChainPose<Scalar>& pose, const Eigen::MatrixBase<D2>& qdot,
+                                   const Eigen::MatrixBase<D3>& qddot, double payload_mass = 0.0) const {
+    InverseDynamicsPartials<Scalar> out;
+    body_by_body<false>(pose, qdot, qddot, payload_mass, out);
+    return out.tau;
+  }
+
+  /// inverse_dynamics() with dtau/dq, dtau/dqdot and M from the same pass (O(bodies x joints^2)).
   template <typename D1, typename D2, typename D3>
   InverseDynamicsPartials<typename D1::Scalar> inverse_dynamics_partials(const Eigen::MatrixBase<D1>& q,
       const Eigen::MatrixBase<D2>& qdot, const Eigen::MatrixBase<D3>& qddot, double payload_mass = 0.0) const {
-    InverseDynamicsPartials<typename D1::Scalar> out;
-    body_by_body<true>(q, qdot, qddot, payload_mass, out);
+    return inverse_dynamics_partials(chain_pose(geometry_, q), qdot, qddot, payload_mass);
+  }
+
+  /// inverse_dynamics_partials() at a chain pose computed already.
+  template <typename Scalar, typename D2, typename D3>
+  InverseDynamicsPartials<Scalar> inverse_dynamics_partials(const ChainPose<Scalar>& pose,
+      const Eigen::MatrixBase<D2>& qdot, const Eigen::MatrixBase<D3>& qddot, double payload_mass = 0.0) const {
+    InverseDynamicsPartials<Scalar> out;
+    body_by_body<true>(pose, qdot, qddot, payload_mass, out);
     return out;
   }
 
@@ -250,12 +267,10 @@ class JointDynamics {
   ///   tau_j += m a_j . (cddot + g e_z) + Iyy phiddot - 1/2 psidot^2 dS/dtheta_j - m y psiddot a_j,x
   ///   tau_0 += S psiddot + Sdot psidot - m y cddot_x
   /// (the Coriolis terms of the off-plane offset y cancel between d/dt dT/dthetadot_j and dT/dtheta_j).
-  template <bool kPartials, typename D1, typename D2, typename D3>
-  void body_by_body(const Eigen::MatrixBase<D1>& q, const Eigen::MatrixBase<D2>& qdot,
+  template <bool kPartials, typename Scalar, typename D2, typename D3>
+  void body_by_body(const ChainPose<Scalar>& pose, const Eigen::MatrixBase<D2>& qdot,
                     const Eigen::MatrixBase<D3>& qddot, double payload_mass,
-                    InverseDynamicsPartials<typename D1::Scalar>& out) const {
-    using Scalar = typename D1::Scalar;
-    const ChainPose<Scalar> pose = chain_pose(geometry_, q);
+                    InverseDynamicsPartials<Scalar>& out) const {
     const Scalar& swing_rate = qdot(0);
     const Scalar& swing_acceleration = qddot(0);
     // Absolute pitch rates and accelerations of the links (cumulative sums of the joints').
@@ -270,6 +285,7 @@ class JointDynamics {
     tau(0) = Scalar(upper_swing_inertia_) * swing_acceleration;
     tau.template tail<3>().setZero();
     if constexpr (kPartials) {
+      out.dtau_dq.setZero();
       out.dtau_dqdot.setZero();
       out.M.setZero();
       out.M(0, 0) = Scalar(upper_swing_inertia_);
@@ -330,6 +346,27 @@ class JointDynamics {
             D(j, k) += Scalar(m) * a[j].dot(dacc);
             if (j <= k) M(j, k) += Scalar(m) * a[j].dot(a[k]) + Scalar(Iyy);
           }
+        }
+        // d/dtheta_l, with dr_j/dtheta_l = a_max(j,l), da_j/dtheta_l = -r_max(j,l), dc/dtheta_l = a_l
+        // and the link angle's sin and cos turning with every l <= f.
+        Matrix4<Scalar>& Q = out.dtau_dq;
+        const Scalar inertia_curvature = Scalar(2 * (Ixx - Izz)) * (co * co - s * s);
+        for (int l = 1; l <= f; ++l) {
+          Vector2<Scalar> dacc = Vector2<Scalar>::Zero();
+          for (int j = 1; j <= f; ++j) {
+            const int h = std::max(j, l);
+            dacc -= r[h] * qddot(j) +
+                    a[h] * (link_rate(j) * link_rate(j) - link_rate(j - 1) * link_rate(j - 1));
+          }
+          Scalar dSdot = Scalar(0);  // d(Sdot)/dtheta_l
+          for (int j = 1; j <= f; ++j) {
+            const int h = std::max(j, l);
+            const Scalar ddS = Scalar(2 * m) * (a[l](0) * a[j](0) - c(0) * r[h](0)) + inertia_curvature;
+            dSdot += ddS * qdot(j);
+            Q(j, l) += Scalar(m) * (a[j].dot(dacc) - r[h].dot(acceleration) - Scalar(gravity_) * r[h](1)) -
+                       Scalar(0.5) * swing_rate * swing_rate * ddS + Scalar(m * y) * swing_acceleration * r[h](0);
+          }
+          Q(0, l) += dS[l] * swing_acceleration + dSdot * swing_rate - Scalar(m * y) * dacc(0);
         }
       }
     }

@@ -32,6 +32,22 @@ struct ChainPose {
   }
 };
 
+namespace detail {
+
+/// The points of a chain pose whose link angles, cosines and sines are set.
+template <typename Scalar>
+void place_chain(const Geometry& g, ChainPose<Scalar>& p) {
+  const Vector3<Scalar>& c = p.link_cos;
+  const Vector3<Scalar>& s = p.link_sin;
+  p.boom_foot = g.boom_foot_in_cabin.cast<Scalar>();
+  p.arm_pin = p.boom_foot + Scalar(g.boom_length) * Vector2<Scalar>(c(0), -s(0));
+  p.bucket_pin = p.arm_pin + Scalar(g.arm_length) * Vector2<Scalar>(c(1), -s(1));
+  p.tip = p.bucket_pin + Scalar(g.bucket_length) * Vector2<Scalar>(c(2), -s(2));
+  p.heel = p.bucket_pin + rotate(c(2), s(2), g.bucket_heel_in_bucket.cast<Scalar>());
+}
+
+}  // namespace detail
+
 /// Forward kinematics of the planar chain (docs/design.md, Frames and signs: every link frame
 /// aligned with F_C at zero).
 template <typename Derived>
@@ -45,13 +61,24 @@ ChainPose<typename Derived::Scalar> chain_pose(const Geometry& g, const Eigen::M
     p.link_cos(i) = cos(p.link_angle(i));
     p.link_sin(i) = sin(p.link_angle(i));
   }
-  const Vector3<Scalar>& c = p.link_cos;
-  const Vector3<Scalar>& s = p.link_sin;
-  p.boom_foot = g.boom_foot_in_cabin.cast<Scalar>();
-  p.arm_pin = p.boom_foot + Scalar(g.boom_length) * Vector2<Scalar>(c(0), -s(0));
-  p.bucket_pin = p.arm_pin + Scalar(g.arm_length) * Vector2<Scalar>(c(1), -s(1));
-  p.tip = p.bucket_pin + Scalar(g.bucket_length) * Vector2<Scalar>(c(2), -s(2));
-  p.heel = p.bucket_pin + rotate(c(2), s(2), g.bucket_heel_in_bucket.cast<Scalar>());
+  detail::place_chain(g, p);
+  return p;
+}
+
+/// chain_pose() of a linkage state: the links' cosines and sines by angle addition from the
+/// joints' that the linkage found, with no trigonometric call.
+template <typename Scalar>
+ChainPose<Scalar> chain_pose(const Geometry& g, const LinkageState<Scalar>& s) {
+  ChainPose<Scalar> p;
+  const Vector4<Scalar>& q = s.q_theta;
+  p.link_angle << q(1), q(1) + q(2), q(1) + q(2) + q(3);
+  p.link_cos(0) = s.pitch_cos(0);
+  p.link_sin(0) = s.pitch_sin(0);
+  for (int i = 1; i < 3; ++i) {
+    p.link_cos(i) = p.link_cos(i - 1) * s.pitch_cos(i) - p.link_sin(i - 1) * s.pitch_sin(i);
+    p.link_sin(i) = p.link_sin(i - 1) * s.pitch_cos(i) + p.link_cos(i - 1) * s.pitch_sin(i);
+  }
+  detail::place_chain(g, p);
   return p;
 }
 

@@ -36,10 +36,10 @@ inline const char* to_string(LinkageStatus s) {
 }
 inline std::ostream& operator<<(std::ostream& os, LinkageStatus s) { return os << to_string(s); }
 
-/// Value, first and second derivative of a scalar map y(x).
+/// Value and first three derivatives of a scalar map y(x).
 template <typename Scalar>
 struct ScalarMap {
-  Scalar value, first, second;
+  Scalar value, first, second, third;
 };
 
 namespace detail {
@@ -89,20 +89,56 @@ class PinCylinder {
     // Pick the 2*pi offset that puts the mid-stroke angle in (-pi, pi].
     const double t_mid = angle(length_mid);
     offset_ -= 2.0 * M_PI * std::round(t_mid / (2.0 * M_PI));
+    cos_offset_ = std::cos(offset_);
+    sin_offset_ = std::sin(offset_);
   }
 
-  /// Cylinder length and its first two derivatives with respect to the joint angle.
+  /// The joint angle for a cylinder length, its cosine and sine, and the length's derivatives
+  /// there: angle() and length() together, with the rotation taken from the triangle's cosine
+  /// instead of sin and cos of the angle (this is on the MPC's hot path).
+  template <typename Scalar>
+  struct AngleState {
+    Scalar angle, cos, sin;
+    ScalarMap<Scalar> length;
+  };
+  template <typename Scalar>
+  AngleState<Scalar> angle_state(const Scalar& L) const {
+    using std::acos;
+    using std::sqrt;
+    const Scalar kappa = (Scalar(rr_ + dd_) - L * L) / Scalar(2.0 * rd_);
+    // t = offset - sigma acos(kappa), and sin(acos(kappa)) = sqrt(1 - kappa^2).
+    const Scalar across = Scalar(sigma_) * sqrt(Scalar(1) - kappa * kappa);
+    AngleState<Scalar> out;
+    out.angle = Scalar(offset_) - Scalar(sigma_) * acos(kappa);
+    out.cos = Scalar(cos_offset_) * kappa + Scalar(sin_offset_) * across;
+    out.sin = Scalar(sin_offset_) * kappa - Scalar(cos_offset_) * across;
+    out.length = length_at(rotate(out.cos, out.sin, r_.cast<Scalar>()));
+    return out;
+  }
+
+  /// Cylinder length and its first three derivatives with respect to the joint angle.
   template <typename Scalar>
   ScalarMap<Scalar> length(const Scalar& t) const {
+    return length_at(rotate(t, r_.cast<Scalar>()));
+  }
+
+
+ private:
+  /// length() from the rod pin p = R(t) r.
+  template <typename Scalar>
+  ScalarMap<Scalar> length_at(const Vector2<Scalar>& p) const {
     using std::sqrt;
-    const Vector2<Scalar> p = rotate(t, r_.cast<Scalar>());
     const Vector2<Scalar> e = p - d_.cast<Scalar>();
     const Scalar L = sqrt(e.squaredNorm());
     const Scalar L1 = e.dot(perp(p)) / L;
     // (L L')' = |p'|^2 + e . p'' with p'' = -p.
     const Scalar L2 = (Scalar(rr_) - e.dot(p) - L1 * L1) / L;
-    return {L, L1, L2};
+    // Once more, with p''' = -p' and p . p' = 0: 3 L' L'' + L L''' = -e . p' = -L L'.
+    const Scalar L3 = -L1 - Scalar(3) * L1 * L2 / L;
+    return {L, L1, L2, L3};
   }
+
+ public:
 
   /// Closed-form inverse of length(): the joint angle for a cylinder length.
   template <typename Scalar>
@@ -118,7 +154,7 @@ class PinCylinder {
 
  private:
   Eigen::Vector2d d_ = Eigen::Vector2d::Zero(), r_ = Eigen::Vector2d::Zero();
-  double rr_ = 0, dd_ = 0, rd_ = 1, sigma_ = 1, offset_ = 0;
+  double rr_ = 0, dd_ = 0, rd_ = 1, sigma_ = 1, offset_ = 0, cos_offset_ = 1, sin_offset_ = 0;
 };
 
 /// The bucket's four-bar: bucket cylinder from I (arm frame) to J, guide link K-J (K in the arm
@@ -160,7 +196,7 @@ class BucketLinkage {
     return {J, L};
   }
 
-  /// Bucket cylinder length and its first two derivatives with respect to theta_K.
+  /// Bucket cylinder length and its first three derivatives with respect to theta_K.
   template <typename Scalar>
   ScalarMap<Scalar> length(const Scalar& theta_K) const {
     return derivatives(pins_from_angle(theta_K));
@@ -180,8 +216,20 @@ class BucketLinkage {
     return detail::atan2(cross2(v, w), v.dot(w));
   }
 
-  /// L_K, dL_K/dtheta_K and d2L_K/dtheta_K^2 by implicit differentiation of the loop closure
-  /// |J - K| = |KJ|, |J - L| = |JL|.
+  /// cos and sin of angle_of(pins), without the angle.
+  template <typename Scalar>
+  void cos_sin_of(const Pins<Scalar>& pins, Scalar& c, Scalar& s) const {
+    using std::sqrt;
+    const Vector2<Scalar> v = pins.L - Q_.cast<Scalar>();
+    const Vector2<Scalar> w = l_.cast<Scalar>();
+    const Scalar x = v.dot(w), y = cross2(v, w);
+    const Scalar r = sqrt(x * x + y * y);
+    c = x / r;
+    s = y / r;
+  }
+
+  /// L_K and its first three derivatives with respect to theta_K by implicit differentiation of
+  /// the loop closure |J - K| = |KJ|, |J - L| = |JL|.
   template <typename Scalar>
   ScalarMap<Scalar> derivatives(const Pins<Scalar>& pins) const {
     using std::sqrt;
@@ -199,11 +247,15 @@ class BucketLinkage {
     };
     const Vector2<Scalar> J1 = solve(Scalar(0), b.dot(L1));
     const Vector2<Scalar> J2 = solve(-J1.squaredNorm(), -(J1 - L1).squaredNorm() + b.dot(L2));
+    // Third: [a^T; b^T] J''' = [-3 J'.J''; -3 (J'-L').(J''-L'') + b.L'''] with L''' = -L'.
+    const Vector2<Scalar> J3 =
+        solve(Scalar(-3) * J1.dot(J2), Scalar(-3) * (J1 - L1).dot(J2 - L2) - b.dot(L1));
     const Vector2<Scalar> c = J - I_.cast<Scalar>();
     const Scalar len = sqrt(c.squaredNorm());
     const Scalar d1 = c.dot(J1) / len;
     const Scalar d2 = (J1.squaredNorm() + c.dot(J2) - d1 * d1) / len;
-    return {len, d1, d2};
+    const Scalar d3 = (Scalar(3) * J1.dot(J2) + c.dot(J3) - Scalar(3) * d1 * d2) / len;
+    return {len, d1, d2, d3};
   }
 
   /// True if the chain can be assembled for this cylinder length (values only).
@@ -231,11 +283,24 @@ struct LinkageState {
   Vector4<Scalar> q_L;       ///< [psi, L_B, L_A, L_K]
   Vector4<Scalar> dL_dtheta; ///< diagonal of J_theta
   Vector4<Scalar> d2L_dtheta2;
+  Vector4<Scalar> d3L_dtheta3;
+  Vector3<Scalar> pitch_cos;  ///< cos of the pitch joints' angles q_theta(1..3)
+  Vector3<Scalar> pitch_sin;  ///< sin of the pitch joints' angles
   /// diagonal of J_L = J_theta^-1
   Vector4<Scalar> dtheta_dL() const { return dL_dtheta.cwiseInverse(); }
   /// d2theta/dL2 per joint, so that (Jdot_L qdot_L)_j = d2theta/dL2 * qdot_L,j^2.
   Vector4<Scalar> d2theta_dL2() const {
     return -d2L_dtheta2.cwiseQuotient(dL_dtheta.cwiseProduct(dL_dtheta).cwiseProduct(dL_dtheta));
+  }
+  /// d3theta/dL3 per joint = (3 L''^2 - L' L''') / L'^5, from the derivatives of L(theta).
+  Vector4<Scalar> d3theta_dL3() const {
+    Vector4<Scalar> out;
+    for (int j = 0; j < 4; ++j) {
+      const Scalar& d1 = dL_dtheta(j);
+      const Scalar d1_2 = d1 * d1;
+      out(j) = (Scalar(3) * d2L_dtheta2(j) * d2L_dtheta2(j) - d1 * d3L_dtheta3(j)) / (d1_2 * d1_2 * d1);
+    }
+    return out;
   }
 };
 
@@ -305,6 +370,13 @@ class Linkage {
     s.q_L << q_theta(0), b.value, a.value, k.value;
     s.dL_dtheta << Scalar(1), b.first, a.first, k.first;
     s.d2L_dtheta2 << Scalar(0), b.second, a.second, k.second;
+    s.d3L_dtheta3 << Scalar(0), b.third, a.third, k.third;
+    using std::cos;
+    using std::sin;
+    for (int j = 0; j < 3; ++j) {
+      s.pitch_cos(j) = cos(q_theta(j + 1));
+      s.pitch_sin(j) = sin(q_theta(j + 1));
+    }
     return s;
   }
 
@@ -314,16 +386,20 @@ class Linkage {
     using Scalar = typename Derived::Scalar;
     LinkageState<Scalar> s;
     s.q_L = q_L;
-    const Scalar tb = boom_.angle(q_L(1));
-    const Scalar ta = arm_.angle(q_L(2));
+    const typename PinCylinder::AngleState<Scalar> b = boom_.angle_state(q_L(1));
+    const typename PinCylinder::AngleState<Scalar> a = arm_.angle_state(q_L(2));
     const typename BucketLinkage::Pins<Scalar> pins = bucket_.pins_from_length(q_L(3));
     const Scalar tk = bucket_.angle_of(pins);
-    const ScalarMap<Scalar> b = boom_.length(tb);
-    const ScalarMap<Scalar> a = arm_.length(ta);
     const ScalarMap<Scalar> k = bucket_.derivatives(pins);
-    s.q_theta << q_L(0), tb, ta, tk;
-    s.dL_dtheta << Scalar(1), b.first, a.first, k.first;
-    s.d2L_dtheta2 << Scalar(0), b.second, a.second, k.second;
+    s.q_theta << q_L(0), b.angle, a.angle, tk;
+    s.dL_dtheta << Scalar(1), b.length.first, a.length.first, k.first;
+    s.d2L_dtheta2 << Scalar(0), b.length.second, a.length.second, k.second;
+    s.d3L_dtheta3 << Scalar(0), b.length.third, a.length.third, k.third;
+    s.pitch_cos(0) = b.cos;
+    s.pitch_sin(0) = b.sin;
+    s.pitch_cos(1) = a.cos;
+    s.pitch_sin(1) = a.sin;
+    bucket_.cos_sin_of(pins, s.pitch_cos(2), s.pitch_sin(2));
     return s;
   }
 

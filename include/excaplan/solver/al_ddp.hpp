@@ -555,7 +555,7 @@ class AlDdp {
   Trajectory<Mux> polish_K_;
   Trajectory<Vu> polish_d_;
   Trajectory<Muu> polish_quu_inv_;
-  int polish_steps_ = 0, polish_attempts_ = 0;
+  int polish_steps_ = 0, polish_attempts_ = 0, rollouts_ = 0;
 
   // ---- iterate values
   Vx x0_;

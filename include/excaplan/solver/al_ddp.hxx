@@ -67,6 +67,7 @@ template <class Problem>
 auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
   const auto t_start = Clock::now();
   Result info{};
+  rollouts_ = 0;
   if (!excaplan::detail::all_finite(x0) || !inputs_finite()) {
     info = info_;
     info.status = Status::invalid_input;
@@ -237,6 +238,7 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
   info.outer_iterations = outer.count;
   info.polish_steps = polish_steps_;
   info.polish_attempts = polish_attempts_;
+  info.rollouts = rollouts_;
   info.cost = best_cost_;
   fill_violations(info);
   info.solve_time = seconds_since(t_start);
@@ -254,6 +256,7 @@ auto AlDdp<Problem>::inputs_finite() const noexcept -> bool {
 template <class Problem>
 auto AlDdp<Problem>::rollout(double alpha, bool feedback) noexcept -> bool {
   const Problem& p = *problem_;
+  ++rollouts_;
   double cost = 0.0, pen = 0.0, viol = 0.0, res = 0.0;
   xs_trial_[0] = x0_;
   for (int k = 0; k < n_; ++k) {

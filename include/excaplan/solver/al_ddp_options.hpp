@@ -197,6 +197,7 @@ struct SolveInfo {
   int outer_iterations = 0;  ///< multiplier updates (augmented-Lagrangian iterations)
   int polish_steps = 0;      ///< active-set polish steps taken (AlDdpOptions::polish)
   int polish_attempts = 0;   ///< ... and tried
+  int rollouts = 0;  ///< trajectory evaluations (each evaluates the model at every stage)
   double cost = std::numeric_limits<double>::quiet_NaN();  ///< objective, without AL terms
   double max_violation = 0.0;  ///< max over all constraints of max(0, c)
   /// @brief max(0, c) maximised over the constraints of each family (Problem::stage_family).
