@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Digs the five shipped scenarios pass after pass (excaplan_sim --passes auto), two at a time, one
 # per core, and prints one line per scenario: status, passes against the 1.25 ⌈V/V_max⌉,
-# |z - goal| mean and max, passes beyond a limit, plan times. The deep job's far wall makes single
+# |z - goal| mean and max, passes beyond a limit, plan times, and a second line with the plan
+# time's split (dig NLP, transfers) and iterations. The deep job's far wall makes single
 # runs noisy: compare variants on all five, and run twice.
 #
 #   [BUILD_DIR=build] scripts/multipass_suite.sh OUT_DIR [excaplan_sim arguments, e.g. --deterministic]
@@ -42,5 +43,12 @@ limit = 1.25 * math.ceil(s['volume_m3'] / 1.27 - 1e-9)
 print(f"{name:15s} {s['status']:15s} passes {len(passes):2d} (<= {limit:4.1f})  |z - goal| mean {g['mean_abs']:.3f}"
       f" max {g['max_abs']:.3f} m (above {g['max_above']:.3f}, below {g['max_below']:.3f})  beyond a limit {beyond}"
       f"  plan median {times[len(times) // 2]:.2f} max {times[-1]:.2f} first {passes[0]['plan_time_s'] if passes else float('nan'):.2f} s")
+if passes and 'dig_time_s' in passes[0]:
+    def median(key):
+        v = sorted(p[key] for p in passes)
+        return v[len(v) // 2]
+    print(f"{'':15s} per pass, median: dig {median('dig_time_s'):.2f} s ({median('dig_iterations')} iterations,"
+          f" max {max(p['dig_iterations'] for p in passes)}), transfers {median('transfer_time_s'):.2f} s"
+          f" ({median('transfer_iterations')} iterations); re-plans {sum(p['replans'] for p in passes)}")
 PY
 done

@@ -235,6 +235,15 @@ TEST_CASE("excavation: a shallow trench dug pass after pass to the end", "[excav
     CHECK(p.stats.max_violation.max() <= 1e-3);
     CHECK(p.stats.max_applied_violation.max() <= 1e-3);
     CHECK(p.plan.success());
+    // The plan time's split: the dig (its starting point within it) and the transfers, each
+    // with its iterations, summed over the pass's plans.
+    CHECK(p.dig_iterations >= p.plan.dig.iterations);
+    CHECK(p.dig_iterations > 0);
+    CHECK(p.transfer_iterations >= p.plan.approach.iterations + p.plan.carry.iterations);
+    CHECK(p.dig_guess_time > 0.0);
+    CHECK(p.dig_guess_time <= p.dig_time);
+    CHECK(p.dig_time + p.transfer_time <= p.plan_time);
+    CHECK(p.plan_time >= p.plan.plan_time);
     CHECK(p.window.x_lo >= task.terrain.x_min - 1e-9);
     CHECK(p.window.x_hi <= task.terrain.x_max + 1e-9);
   }

@@ -32,6 +32,7 @@ struct DigPlan {
   double capacity = 0.0;      ///< V_cap(θ_n₂), m³
   double objective = std::numeric_limits<double>::quiet_NaN();  ///< eq. (4)
   double solve_time = 0.0;    ///< wall-clock seconds of plan_dig (set-up, guess and solve)
+  double guess_time = 0.0;    ///< of which the starting point (set-up and dig_initial_guess), s
   int iterations = 0;         ///< back-end iterations (summed over the solves)
   int solves = 0;             ///< 1, or 2 when the heel screening had to re-solve
 

@@ -23,6 +23,7 @@ EXCAPLAN_INLINE DigPlan plan_dig(const Model& model, const Terrain& terrain, dou
   problem.set_initial_guess(guess.x);
 
   DigPlan plan;
+  plan.guess_time = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const int n = options.segments;
   const bool screen = options.heel_screen > 0 && options.heel_screen < n &&
                       (options.heel_lines == 0 || options.heel_lines > options.heel_screen);

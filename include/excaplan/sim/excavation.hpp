@@ -85,6 +85,11 @@ struct PassResult {
   PassWindow window;        ///< where and how deep it dug
   int replans = 0;          ///< re-plans (volume check, failed plans, other windows)
   double plan_time = 0.0;   ///< wall-clock time of its global plans (re-plans included), s
+  /// Where plan_time went, summed over its global plans (re-plans included): the dig NLP
+  /// (its starting point included) and the two transfers, s; and their Ipopt/NLopt iterations.
+  double dig_time = 0.0, transfer_time = 0.0;
+  double dig_guess_time = 0.0;  ///< of dig_time, the dig's starting points, s
+  int dig_iterations = 0, transfer_iterations = 0;
   /// The plan's swept volume, and what its tip path cuts from the real ground (capped at the
   /// bucket's capacity), m³.
   double planned_volume = 0.0, predicted_volume = 0.0;

@@ -195,8 +195,17 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     }
     use_window(pass_terrain);
     task.start_q_theta = plant.q_theta();
+    // Every global plan of the pass, kept or not, counts in its plan time.
+    const auto account = [&r](const global::GlobalPlan& g) {
+      r.plan_time += g.plan_time;
+      r.dig_time += g.phase_times[1];
+      r.dig_guess_time += g.dig.guess_time;
+      r.transfer_time += g.phase_times[0] + g.phase_times[2];
+      r.dig_iterations += g.dig.iterations;
+      r.transfer_iterations += g.approach.iterations + g.carry.iterations;
+    };
     r.plan = planner.plan(task, options.backend);
-    r.plan_time = r.plan.plan_time;
+    account(r.plan);
     // The plan's volume against what its path cuts from the real ground.
     const auto volume_agrees = [&]() {
       r.planned_volume = r.plan.swept_volume;
@@ -212,7 +221,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, set_aside(), cap)) return;
       use_window(pass_terrain);
       global::GlobalPlan again = planner.plan(task, options.backend);
-      r.plan_time += again.plan_time;
+      account(again);
       ++r.replans;
       if (succeeded(again) || !succeeded(r.plan)) {
         r.plan = std::move(again);
@@ -233,7 +242,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
         global::GlobalPlannerOptions patient = planner_options;
         patient.dig.solver.max_iterations *= 4;
         global::GlobalPlan again = global::GlobalPlanner(model, patient).plan(task, options.backend);
-        r.plan_time += again.plan_time;
+        account(again);
         ++r.replans;
         if (succeeded(again)) r.plan = std::move(again);
       }
@@ -247,7 +256,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
           break;
         use_window(pass_terrain);
         global::GlobalPlan again = planner.plan(task, options.backend);
-        r.plan_time += again.plan_time;
+        account(again);
         ++r.replans;
         r.window = w;
         r.plan = std::move(again);
