@@ -257,6 +257,7 @@ int main(int argc, char** argv) {
                         {"layer_depth_m", p.window.layer_depth},
                         {"grading", p.window.grading},
                         {"replans", p.replans},
+                        {"replan_cause", to_string(p.replan_cause)},
                         {"plan_time_s", p.plan_time},
                         {"dig_time_s", p.dig_time},
                         {"dig_guess_time_s", p.dig_guess_time},

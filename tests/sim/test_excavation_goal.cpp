@@ -244,6 +244,7 @@ TEST_CASE("excavation: a shallow trench dug pass after pass to the end", "[excav
     CHECK(p.dig_guess_time <= p.dig_time);
     CHECK(p.dig_time + p.transfer_time <= p.plan_time);
     CHECK(p.plan_time >= p.plan.plan_time);
+    CHECK((p.replans == 0) == (p.replan_cause == ReplanCause::none));  // a pass that re-planned says why
     CHECK(p.window.x_lo >= task.terrain.x_min - 1e-9);
     CHECK(p.window.x_hi <= task.terrain.x_max + 1e-9);
   }
@@ -323,6 +324,10 @@ TEST_CASE("excavation: a window whose plans fail gives way to others before plan
   const PassResult& p = run.passes.front();
   // Coarser field, longer budget, then window_retries other windows, each a new plan.
   CHECK(p.replans == 2 + options.window_retries);
+  CHECK(p.replan_cause == ReplanCause::failed);
+  // Every plan counts: each dig NLP is solved twice (the heel screening fails short of its
+  // optimum) within its budget, 2 iterations, or 4 × 2 with the longer budget.
+  CHECK(p.dig_iterations == 2 * 2 * (2 + options.window_retries) + 2 * 8);
   CHECK_THAT(run.message, Catch::Contains("pass 1: max_iterations"));
   CHECK_THAT(run.message, Catch::Contains("2 windows tried before it failed too"));
   CHECK(std::abs(run.volume_balance) <= 1e-12);  // nothing was dug

@@ -79,11 +79,27 @@ struct ExcavationOptions {
   void check() const;
 };
 
+/// @brief Why a pass re-planned: its first plan's volume disagreed with what its path cuts
+///        from the ground (by more than ExcavationOptions::volume_check), or that plan failed.
+enum class ReplanCause { none, volume, failed };
+
+/// @brief "none", "volume" or "failed".
+inline const char* to_string(ReplanCause cause) noexcept {
+  switch (cause) {
+    case ReplanCause::none: return "none";
+    case ReplanCause::volume: return "volume";
+    case ReplanCause::failed: return "failed";
+  }
+  return "unknown";
+}
+
 /// @brief One pass.
 struct PassResult {
   global::GlobalPlan plan;  ///< the global plan it followed
   PassWindow window;        ///< where and how deep it dug
   int replans = 0;          ///< re-plans (volume check, failed plans, other windows)
+  /// Why the pass re-planned (none when it did not).
+  ReplanCause replan_cause = ReplanCause::none;
   double plan_time = 0.0;   ///< wall-clock time of its global plans (re-plans included), s
   /// Where plan_time went, summed over its global plans (re-plans included): the dig NLP
   /// (its starting point included) and the two transfers, s; and their Ipopt/NLopt iterations.

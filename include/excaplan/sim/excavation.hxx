@@ -229,10 +229,12 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       }
     };
     if (succeeded(r.plan) && !volume_agrees() && options.pass_planning) {
+      r.replan_cause = ReplanCause::volume;
       PassPlannerOptions finer = options.pass;
       finer.spacing = std::min(finer.spacing, options.terrain_spacing);
       replan(finer);
     } else if (!succeeded(r.plan) && options.pass_planning) {
+      r.replan_cause = ReplanCause::failed;
       PassPlannerOptions plain = options.pass;
       plain.overlap = 0.0;
       plain.spacing = std::max(plain.spacing, 0.1);
@@ -262,6 +264,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
         r.plan = std::move(again);
       }
     }
+    if (r.replans == 0) r.replan_cause = ReplanCause::none;  // no other window to re-plan on
     if (succeeded(r.plan)) volume_agrees();
     if (!r.plan.success() || !r.plan.has_trajectory) {
       result.status = ExcavationStatus::plan_failed;
