@@ -16,6 +16,7 @@
 #include <Eigen/Cholesky>
 
 #include <array>
+#include <cstddef>
 #include <cmath>
 
 namespace excaplan {
@@ -76,17 +77,12 @@ class JointDynamics {
     M(0, 0) = Scalar(upper_swing_inertia_);
 
     for (int b = 0; b < 4; ++b) {
-      const RigidBody& body = bodies_[b];
-      const double m = b == 3 ? payload_mass : body.mass;
-      if (m == 0.0 && b == 3) continue;
-      const int f = b < 3 ? b + 1 : 3;  // the pitch joint that carries the body
-      const Scalar& s = pose.link_sin(f - 1);
-      const Scalar& co = pose.link_cos(f - 1);
-      const Vector2<Scalar> c =
-          pose.joint_origin(f) + rotate(co, s, Vector2<Scalar>(Scalar(body.com(0)), Scalar(body.com(2))));
-      const double y = body.com(1);
-      const double Ixx = body.inertia_about_com(0), Iyy = body.inertia_about_com(1),
-                   Izz = body.inertia_about_com(2);
+      if (b == 3 && payload_mass == 0.0) continue;
+      const PlacedBody<Scalar> body = place(pose, b, payload_mass);
+      const double m = body.mass, y = body.y, Ixx = body.Ixx, Iyy = body.Iyy, Izz = body.Izz;
+      const int f = body.joint;
+      const Scalar &s = body.s, &co = body.co;
+      const Vector2<Scalar>& c = body.com;
 
       // Lever arms r_j = c - o_j and planar Jacobian columns a_j = perp(r_j).
       std::array<Vector2<Scalar>, 4> r, a;
@@ -262,6 +258,32 @@ class JointDynamics {
   double gravity_acceleration() const { return gravity_; }
 
  private:
+  /// One body at a pose: its mass (the payload's given), the pitch joint that carries it, its
+  /// link's sin and cos, its centre of mass in the plane and its off-plane offset and inertia.
+  template <typename Scalar>
+  struct PlacedBody {
+    double mass, y, Ixx, Iyy, Izz;
+    int joint;
+    Scalar s, co;
+    Vector2<Scalar> com;
+  };
+  template <typename Scalar>
+  PlacedBody<Scalar> place(const ChainPose<Scalar>& pose, int b, double payload_mass) const {
+    const RigidBody& body = bodies_[static_cast<std::size_t>(b)];
+    PlacedBody<Scalar> out;
+    out.mass = b == 3 ? payload_mass : body.mass;
+    out.joint = b < 3 ? b + 1 : 3;
+    out.s = pose.link_sin(out.joint - 1);
+    out.co = pose.link_cos(out.joint - 1);
+    out.com = pose.joint_origin(out.joint) +
+              rotate(out.co, out.s, Vector2<Scalar>(Scalar(body.com(0)), Scalar(body.com(2))));
+    out.y = body.com(1);
+    out.Ixx = body.inertia_about_com(0);
+    out.Iyy = body.inertia_about_com(1);
+    out.Izz = body.inertia_about_com(2);
+    return out;
+  }
+
   /// tau (and with kPartials dtau/dqdot and M) summed over the bodies. Per body with centre of
   /// mass c, lever arms r_j = c - o_j, a_j = perp(r_j) = dc/dtheta_j and swing inertia S:
   ///   tau_j += m a_j . (cddot + g e_z) + Iyy phiddot - 1/2 psidot^2 dS/dtheta_j - m y psiddot a_j,x
@@ -292,17 +314,12 @@ class JointDynamics {
     }
 
     for (int b = 0; b < 4; ++b) {
-      const RigidBody& body = bodies_[b];
-      const double m = b == 3 ? payload_mass : body.mass;
-      if (m == 0.0 && b == 3) continue;
-      const int f = b < 3 ? b + 1 : 3;  // the pitch joint that carries the body
-      const Scalar& s = pose.link_sin(f - 1);
-      const Scalar& co = pose.link_cos(f - 1);
-      const Vector2<Scalar> c =
-          pose.joint_origin(f) + rotate(co, s, Vector2<Scalar>(Scalar(body.com(0)), Scalar(body.com(2))));
-      const double y = body.com(1);
-      const double Ixx = body.inertia_about_com(0), Iyy = body.inertia_about_com(1),
-                   Izz = body.inertia_about_com(2);
+      if (b == 3 && payload_mass == 0.0) continue;
+      const PlacedBody<Scalar> body = place(pose, b, payload_mass);
+      const double m = body.mass, y = body.y, Ixx = body.Ixx, Iyy = body.Iyy, Izz = body.Izz;
+      const int f = body.joint;
+      const Scalar &s = body.s, &co = body.co;
+      const Vector2<Scalar>& c = body.com;
 
       // cddot = sum_j a_j qddot_j - sum_j,l r_max(j,l) qdot_j qdot_l; the pairs with
       // max(j, l) = i sum to W_i^2 - W_(i-1)^2, W the link rates.
