@@ -118,3 +118,18 @@ TEST_CASE("kinematics compiles and differentiates with AutoDiffScalar", "[kinema
     CHECK((J - tip_jacobian(g, q)).cwiseAbs().maxCoeff() < 1e-12);
   }
 }
+
+TEST_CASE("the chain pose of a linkage state (angle addition) equals the one from the angles", "[kinematics]") {
+  const Model& m = default_model();
+  for (const Eigen::Vector4d& L : test::random_cylinder_lengths(200, 23, 0.0)) {
+    const LinkageState<double> s = m.linkage().evaluate_lengths(L);
+    const ChainPose<double> a = chain_pose(m.geometry(), s);
+    const ChainPose<double> b = chain_pose(m.geometry(), s.q_theta);
+    CHECK((a.link_angle - b.link_angle).cwiseAbs().maxCoeff() == 0.0);
+    CHECK((a.link_cos - b.link_cos).cwiseAbs().maxCoeff() < 1e-12);
+    CHECK((a.link_sin - b.link_sin).cwiseAbs().maxCoeff() < 1e-12);
+    for (const auto& [p, q] : {std::pair{a.arm_pin, b.arm_pin}, std::pair{a.bucket_pin, b.bucket_pin},
+                               std::pair{a.tip, b.tip}, std::pair{a.heel, b.heel}})
+      CHECK((p - q).cwiseAbs().maxCoeff() < 1e-11);
+  }
+}

@@ -284,8 +284,8 @@ class JointDynamics {
     return out;
   }
 
-  /// tau (and with kPartials dtau/dqdot and M) summed over the bodies. Per body with centre of
-  /// mass c, lever arms r_j = c - o_j, a_j = perp(r_j) = dc/dtheta_j and swing inertia S:
+  /// tau (and with kPartials dtau/dq, dtau/dqdot and M) summed over the bodies. Per body with
+  /// centre of mass c, lever arms r_j = c - o_j, a_j = perp(r_j) = dc/dtheta_j and swing inertia S:
   ///   tau_j += m a_j . (cddot + g e_z) + Iyy phiddot - 1/2 psidot^2 dS/dtheta_j - m y psiddot a_j,x
   ///   tau_0 += S psiddot + Sdot psidot - m y cddot_x
   /// (the Coriolis terms of the off-plane offset y cancel between d/dt dT/dthetadot_j and dT/dtheta_j).

@@ -122,6 +122,17 @@ class PinCylinder {
     return length_at(rotate(t, r_.cast<Scalar>()));
   }
 
+  /// Closed-form inverse of length(): the joint angle for a cylinder length.
+  template <typename Scalar>
+  Scalar angle(const Scalar& L) const {
+    using std::acos;
+    const Scalar kappa = (Scalar(rr_ + dd_) - L * L) / Scalar(2.0 * rd_);
+    return Scalar(offset_) - Scalar(sigma_) * acos(kappa);
+  }
+
+  /// Lengths reachable by any angle (the assembly range of the triangle).
+  double assembly_min() const { return std::abs(std::sqrt(rr_) - std::sqrt(dd_)); }
+  double assembly_max() const { return std::sqrt(rr_) + std::sqrt(dd_); }
 
  private:
   /// length() from the rod pin p = R(t) r.
@@ -138,21 +149,6 @@ class PinCylinder {
     return {L, L1, L2, L3};
   }
 
- public:
-
-  /// Closed-form inverse of length(): the joint angle for a cylinder length.
-  template <typename Scalar>
-  Scalar angle(const Scalar& L) const {
-    using std::acos;
-    const Scalar kappa = (Scalar(rr_ + dd_) - L * L) / Scalar(2.0 * rd_);
-    return Scalar(offset_) - Scalar(sigma_) * acos(kappa);
-  }
-
-  /// Lengths reachable by any angle (the assembly range of the triangle).
-  double assembly_min() const { return std::abs(std::sqrt(rr_) - std::sqrt(dd_)); }
-  double assembly_max() const { return std::sqrt(rr_) + std::sqrt(dd_); }
-
- private:
   Eigen::Vector2d d_ = Eigen::Vector2d::Zero(), r_ = Eigen::Vector2d::Zero();
   double rr_ = 0, dd_ = 0, rd_ = 1, sigma_ = 1, offset_ = 0, cos_offset_ = 1, sin_offset_ = 0;
 };
