@@ -216,36 +216,38 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     const auto succeeded = [](const global::GlobalPlan& g) { return g.success() && g.has_trajectory; };
     // Re-plans: on a finer height field when the volumes disagree; without the overlap and on a
     // coarser, smoother one when the plan failed.
-    const auto replan = [&](const PassPlannerOptions& po) {
+    // A re-plan counts, and says why it happened.
+    const auto replanned = [&](const global::GlobalPlan& g, ReplanCause cause) {
+      account(g);
+      ++r.replans;
+      r.replan_cause = cause;
+    };
+    const auto replan = [&](const PassPlannerOptions& po, ReplanCause cause) {
       PassWindow w;
       if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, set_aside(), cap)) return;
       use_window(pass_terrain);
       global::GlobalPlan again = planner.plan(task, options.backend);
-      account(again);
-      ++r.replans;
+      replanned(again, cause);
       if (succeeded(again) || !succeeded(r.plan)) {
         r.plan = std::move(again);
         r.window = w;
       }
     };
     if (succeeded(r.plan) && !volume_agrees() && options.pass_planning) {
-      r.replan_cause = ReplanCause::volume;
       PassPlannerOptions finer = options.pass;
       finer.spacing = std::min(finer.spacing, options.terrain_spacing);
-      replan(finer);
+      replan(finer, ReplanCause::volume);
     } else if (!succeeded(r.plan) && options.pass_planning) {
-      r.replan_cause = ReplanCause::failed;
       PassPlannerOptions plain = options.pass;
       plain.overlap = 0.0;
       plain.spacing = std::max(plain.spacing, 0.1);
-      replan(plain);
+      replan(plain, ReplanCause::failed);
       if (!succeeded(r.plan) && r.plan.status == nlp::Status::max_iterations) {
         // A cut ground can leave the dig NLP slow rather than infeasible: a longer budget once.
         global::GlobalPlannerOptions patient = planner_options;
         patient.dig.solver.max_iterations *= 4;
         global::GlobalPlan again = global::GlobalPlanner(model, patient).plan(task, options.backend);
-        account(again);
-        ++r.replans;
+        replanned(again, ReplanCause::failed);
         if (succeeded(again)) r.plan = std::move(again);
       }
       // An operator digs elsewhere when one spot is awkward: the failed window waits until
@@ -258,13 +260,11 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
           break;
         use_window(pass_terrain);
         global::GlobalPlan again = planner.plan(task, options.backend);
-        account(again);
-        ++r.replans;
+        replanned(again, ReplanCause::failed);
         r.window = w;
         r.plan = std::move(again);
       }
     }
-    if (r.replans == 0) r.replan_cause = ReplanCause::none;  // no other window to re-plan on
     if (succeeded(r.plan)) volume_agrees();
     if (!r.plan.success() || !r.plan.has_trajectory) {
       result.status = ExcavationStatus::plan_failed;
