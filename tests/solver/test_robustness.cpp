@@ -47,13 +47,17 @@ bool trajectory_finite(const Solver& s) {
 TEST_CASE("AlDdp rejects a NaN initial state without touching anything", "[solver][robust]") {
   const DoubleIntegrator problem;
   AlDdp<DoubleIntegrator> solver(problem, 30);
-  REQUIRE(solver.solve(Eigen::Vector2d(0.0, 0.0)).status == Status::solved);
+  const auto first = solver.solve(Eigen::Vector2d(0.0, 0.0));
+  REQUIRE(first.status == Status::solved);
+  // The start's rollout and at least one line-search trial per iteration.
+  CHECK(first.rollouts >= first.iterations + 1);
   const auto xs = solver.states();
   const auto us = solver.inputs();
   const auto lambda = solver.stage_multipliers();
   const auto info = solver.solve(Eigen::Vector2d(std::nan(""), 0.0));
   CHECK(info.status == Status::invalid_input);
   CHECK(info.iterations == 0);
+  CHECK(info.rollouts == 0);  // not the previous solve's count
   CHECK(trajectory_finite(solver));
   CHECK(solver.states() == xs);
   CHECK(solver.inputs() == us);

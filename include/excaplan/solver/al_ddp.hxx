@@ -73,6 +73,7 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
     info.status = Status::invalid_input;
     info.iterations = 0;
     info.outer_iterations = 0;
+    info.rollouts = 0;
     info.solve_time = seconds_since(t_start);
     info_ = info;
     return info;
@@ -107,6 +108,7 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
     cN_.setZero();
     gains_valid_ = false;
     info.status = Status::numerical_error;
+    info.rollouts = rollouts_;
     info.solve_time = seconds_since(t_start);
     info_ = info;
     return info;
