@@ -60,6 +60,42 @@ TEST_CASE("A_d, B_d are the exact discretisation of the double integrator (eq. 1
   CHECK(p.B() == B);
 }
 
+TEST_CASE("The structured Riccati products equal the dense ones through A_d, B_d", "[local][problem]") {
+  static_assert(excaplan::solver::detail::has_value_products<FlMpcProblem>::value,
+                "AlDdp would form the products densely");
+  for (const double dt : {0.02, 0.1, 0.7}) {
+    const FlMpcProblem p(default_model().cylinder_dynamics(), default_model().limits(), 10, dt);
+    const Eigen::Matrix<double, 8, 8>& A = p.A();
+    const Eigen::Matrix<double, 8, 4>& B = p.B();
+    std::mt19937 rng(7);
+    std::normal_distribution<double> n01;
+    for (int trial = 0; trial < 20; ++trial) {
+      Eigen::Matrix<double, 8, 8> V;
+      for (int i = 0; i < 64; ++i) V(i) = n01(rng);
+      V = (V + V.transpose()).eval();
+      Vx vx, qx0, qx;
+      Vu qu0, qu;
+      for (int i = 0; i < 8; ++i) vx(i) = n01(rng), qx0(i) = n01(rng);
+      for (int i = 0; i < 4; ++i) qu0(i) = n01(rng);
+      Eigen::Matrix<double, 8, 8> qxx0, qxx;
+      Eigen::Matrix<double, 4, 8> qux0, qux;
+      Eigen::Matrix4d quu0, quu;
+      for (int i = 0; i < 64; ++i) qxx0(i) = n01(rng);
+      for (int i = 0; i < 32; ++i) qux0(i) = n01(rng);
+      for (int i = 0; i < 16; ++i) quu0(i) = n01(rng);
+      qx = qx0, qu = qu0, qxx = qxx0, qux = qux0, quu = quu0;
+      p.add_value_gradient(3, vx, qx, qu);
+      p.add_value_hessian(3, V, qxx, qux, quu);
+      const double scale = V.norm() + vx.norm();
+      CHECK((qx - (qx0 + A.transpose() * vx)).norm() <= 1e-14 * scale);
+      CHECK((qu - (qu0 + B.transpose() * vx)).norm() <= 1e-14 * scale);
+      CHECK((qxx - (qxx0 + A.transpose() * V * A)).norm() <= 1e-14 * scale);
+      CHECK((qux - (qux0 + B.transpose() * V * A)).norm() <= 1e-14 * scale);
+      CHECK((quu - (quu0 + B.transpose() * V * B)).norm() <= 1e-14 * scale);
+    }
+  }
+}
+
 TEST_CASE("The terminal weight P solves the discrete Riccati equation", "[local][problem]") {
   const FlMpcProblem p = make_problem();
   const Eigen::Matrix<double, 8, 8>& A = p.A();

@@ -203,6 +203,16 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
     B = B_;
   }
 
+  /// @brief Optional AlDdp members: the Riccati products through A_d and B_d, whose 4 x 4
+  ///        blocks are multiples of I, in O(nx^2) instead of O(nx^3).
+  void add_value_gradient(int, const Vx& vx, Vx& qx, Vu& qu) const noexcept {
+    const double h = dt_, a = 0.5 * dt_ * dt_;
+    qx.head<4>() += vx.head<4>();
+    qx.tail<4>() += h * vx.head<4>() + vx.tail<4>();
+    qu += a * vx.head<4>() + h * vx.tail<4>();
+  }
+  void add_value_hessian(int, const Mxx& vxx, Mxx& qxx, Mux& qux, Muu& quu) const noexcept;
+
   double stage_cost(int k, const Vx& x, const Vu& v) const noexcept;
   void stage_cost_derivatives(int k, const Vx& x, const Vu& v, Vx& lx, Vu& lu, Mxx& lxx, Muu& luu, Mux& lux) const noexcept;
   double terminal_cost(const Vx& x) const noexcept {

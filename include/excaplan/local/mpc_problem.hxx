@@ -55,6 +55,26 @@ EXCAPLAN_INLINE void FlMpcProblem::set_weights(const MpcWeights& w) {
   power_ratio_ = (w.acceleration_scale.array() / w.position_scale.array()).sqrt().mean();
 }
 
+// With V = [P S; S' T] in 4 x 4 blocks, A_d = [I hI; 0 I] and B_d = [aI; hI] (a = h^2/2):
+// A'VA = [P, hP + S; (hP + S)', h^2 P + h(S + S') + T], B'VA = [aP + hS', a(hP + S) + h(hS' + T)],
+// B'VB = a^2 P + ah(S + S') + h^2 T.
+EXCAPLAN_INLINE void FlMpcProblem::add_value_hessian(int, const Mxx& vxx, Mxx& qxx, Mux& qux, Muu& quu) const noexcept {
+  const double h = dt_, a = 0.5 * dt_ * dt_;
+  const auto P = vxx.topLeftCorner<4, 4>();
+  const auto S = vxx.topRightCorner<4, 4>();
+  const auto T = vxx.bottomRightCorner<4, 4>();
+  const Eigen::Matrix4d hPS = h * P + S;
+  const Eigen::Matrix4d St = S.transpose();
+  const Eigen::Matrix4d SS = S + St;
+  qxx.topLeftCorner<4, 4>() += P;
+  qxx.topRightCorner<4, 4>() += hPS;
+  qxx.bottomLeftCorner<4, 4>() += hPS.transpose();
+  qxx.bottomRightCorner<4, 4>() += (h * h) * P + h * SS + T;
+  qux.leftCols<4>() += a * P + h * St;
+  qux.rightCols<4>() += a * hPS + (h * h) * St + h * T;
+  quu += (a * a) * P + (a * h) * SS + (h * h) * T;
+}
+
 EXCAPLAN_INLINE void FlMpcProblem::set_initial_state(const Vx& x0) noexcept {
   x0_ = x0;
   const Eigen::Vector4d q = clamped(x0.head<4>());

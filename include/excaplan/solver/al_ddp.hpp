@@ -46,6 +46,14 @@
 ///                                 Muu& huu, Mux& hux) const noexcept;
 ///   void terminal_constraint_hessian(const Vx& x, const Vct& w, Mxx& hxx) const noexcept;
 /// @endcode
+/// Optional products of the Riccati recursion, for dynamics whose A and B are structured (the
+/// double integrator's blocks are multiples of I): the solver forms them densely otherwise.
+/// @code
+///   // qx += A'vx, qu += B'vx
+///   void add_value_gradient(int k, const Vx& vx, Vx& qx, Vu& qu) const noexcept;
+///   // qxx += A'vxx A, qux += B'vxx A, quu += B'vxx B, for a symmetric vxx
+///   void add_value_hessian(int k, const Mxx& vxx, Mxx& qxx, Mux& qux, Muu& quu) const noexcept;
+/// @endcode
 /// Conventions the problem must follow:
 /// - feasible means c <= 0; scale every constraint to order one: tolerances are absolute on c
 ///   and all constraints share the initial penalty.
@@ -122,6 +130,21 @@ struct has_terminal_constraint_hessian<
            std::declval<const Eigen::Matrix<double, P::nct, 1>&>(),
            std::declval<Eigen::Matrix<double, P::nx, P::nx>&>()))>> : std::true_type {};
 
+/// @brief True when Problem offers both optional Riccati products (add_value_gradient and
+///        add_value_hessian).
+template <class P, class = void>
+struct has_value_products : std::false_type {};
+template <class P>
+struct has_value_products<
+    P, std::void_t<decltype(std::declval<const P&>().add_value_gradient(
+                       0, std::declval<const Eigen::Matrix<double, P::nx, 1>&>(),
+                       std::declval<Eigen::Matrix<double, P::nx, 1>&>(), std::declval<Eigen::Matrix<double, P::nu, 1>&>())),
+                   decltype(std::declval<const P&>().add_value_hessian(
+                       0, std::declval<const Eigen::Matrix<double, P::nx, P::nx>&>(),
+                       std::declval<Eigen::Matrix<double, P::nx, P::nx>&>(),
+                       std::declval<Eigen::Matrix<double, P::nu, P::nx>&>(),
+                       std::declval<Eigen::Matrix<double, P::nu, P::nu>&>()))>> : std::true_type {};
+
 /// @brief std::vector with Eigen's aligned allocator, for fixed-size vectorisable types.
 template <class T>
 using aligned_vector = std::vector<T, Eigen::aligned_allocator<T>>;
@@ -145,6 +168,7 @@ class AlDdp {
   static constexpr bool stage_hessian = nc > 0 && detail::has_stage_constraint_hessian<Problem>::value;
   static constexpr bool terminal_hessian =
       nct > 0 && detail::has_terminal_constraint_hessian<Problem>::value;
+  static constexpr bool value_products = detail::has_value_products<Problem>::value;
 
   static_assert(nx > 0 && nu > 0, "AlDdp: nx and nu must be positive");
   static_assert(nc >= 0 && nct >= 0, "AlDdp: nc and nct must be >= 0");
@@ -422,6 +446,11 @@ class AlDdp {
   /// The problem's constraint curvature with weights w_ at stage k into hxx_, huu_, hux_,
   /// taken where stage k's Jacobian was (stage_hessian problems only).
   void stage_curvature(int k) noexcept;
+
+  /// The products of stage k's Riccati step: qx += A'vx, qu += B'vx, and qxx += A'Vxx_ A,
+  /// qux += B'Vxx_ A, quu += B'Vxx_ B (the problem's own when it has them, else dense).
+  void add_value_gradient(int k, const Vx& vx, Vx& qx, Vu& qu) noexcept;
+  void add_value_hessian(int k, Mxx& qxx, Mux& qux, Muu& quu) noexcept;
 
   /// Gauss-Newton backward pass on the merit around the current trajectory. Fills K_, d_, the
   /// predicted decrease terms, and keeps the gradients of the cost and the constraint Jacobians

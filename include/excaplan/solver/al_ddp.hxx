@@ -373,6 +373,37 @@ auto AlDdp<Problem>::stage_curvature(int k) noexcept -> void {
 }
 
 template <class Problem>
+auto AlDdp<Problem>::add_value_gradient(int k, const Vx& vx, Vx& qx, Vu& qu) noexcept -> void {
+  if constexpr (value_products) {
+    problem_->add_value_gradient(k, vx, qx, qu);
+  } else {
+    const auto s = static_cast<std::size_t>(k);
+    const Mxx& A = lti ? A_ : As_[s];
+    const Mxu& B = lti ? B_ : Bs_[s];
+    // Small fixed sizes: coefficient-based products (Eigen sends 8 x 8 ones to its blocked
+    // GEMM, which costs more than the arithmetic here).
+    qx.noalias() += A.transpose().lazyProduct(vx);
+    qu.noalias() += B.transpose().lazyProduct(vx);
+  }
+}
+
+template <class Problem>
+auto AlDdp<Problem>::add_value_hessian(int k, Mxx& qxx, Mux& qux, Muu& quu) noexcept -> void {
+  if constexpr (value_products) {
+    problem_->add_value_hessian(k, Vxx_, qxx, qux, quu);
+  } else {
+    const auto s = static_cast<std::size_t>(k);
+    const Mxx& A = lti ? A_ : As_[s];
+    const Mxu& B = lti ? B_ : Bs_[s];
+    VA_.noalias() = Vxx_.lazyProduct(A);
+    VB_.noalias() = Vxx_.lazyProduct(B);
+    qxx.noalias() += A.transpose().lazyProduct(VA_);
+    qux.noalias() += B.transpose().lazyProduct(VA_);
+    quu.noalias() += B.transpose().lazyProduct(VB_);
+  }
+}
+
+template <class Problem>
 auto AlDdp<Problem>::backward_pass(bool check) noexcept -> bool {
   const Problem& p = *problem_;
   const double margin = options_.active_set_margin;
@@ -421,27 +452,17 @@ auto AlDdp<Problem>::backward_pass(bool check) noexcept -> bool {
       p.stage_cost_derivatives(k, x, u, stages_[s].lx, stages_[s].lu, stages_[s].lxx, stages_[s].luu, stages_[s].lux);
       if constexpr (nc > 0) stage_jacobians(k, x, u);
     }
-    const Mxx& A = lti ? A_ : As_[s];
-    const Mxu& B = lti ? B_ : Bs_[s];
-    // Small fixed sizes: coefficient-based products (Eigen sends 8 x 8 ones to its blocked
-    // GEMM, which costs more than the arithmetic here).
     Qx_ = stages_[s].lx;
     Qu_ = stages_[s].lu;
-    Qx_.noalias() += A.transpose().lazyProduct(Vx_);
-    Qu_.noalias() += B.transpose().lazyProduct(Vx_);
-    VA_.noalias() = Vxx_.lazyProduct(A);
-    VB_.noalias() = Vxx_.lazyProduct(B);
+    add_value_gradient(k, Vx_, Qx_, Qu_);
     Qxx_ = stages_[s].lxx;
     Qux_ = stages_[s].lux;
     Quu_ = stages_[s].luu;
-    Qxx_.noalias() += A.transpose().lazyProduct(VA_);
-    Qux_.noalias() += B.transpose().lazyProduct(VA_);
-    Quu_.noalias() += B.transpose().lazyProduct(VB_);
+    add_value_hessian(k, Qxx_, Qux_, Quu_);
     if (check) {
       Qx_check_ = stages_[s].lx;
       Qu_check_ = stages_[s].lu;
-      Qx_check_.noalias() += A.transpose().lazyProduct(Vx_check_);
-      Qu_check_.noalias() += B.transpose().lazyProduct(Vx_check_);
+      add_value_gradient(k, Vx_check_, Qx_check_, Qu_check_);
     }
     if constexpr (nc > 0) {
       const Mcx& cx = stages_[s].jac_x;

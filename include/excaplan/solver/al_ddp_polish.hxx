@@ -37,16 +37,10 @@ auto AlDdp<Problem>::polish_factor() noexcept -> bool {
   for (int k = n_ - 1; k >= 0; --k) {
     const auto s = static_cast<std::size_t>(k);
     const StageDerivatives& st = stages_[s];
-    const Mxx& A = lti ? A_ : As_[s];
-    const Mxu& B = lti ? B_ : Bs_[s];
-    VA_.noalias() = Vxx_.lazyProduct(A);
-    VB_.noalias() = Vxx_.lazyProduct(B);
     Qxx_ = st.lxx;
     Qux_ = st.lux;
     Quu_ = st.luu;
-    Qxx_.noalias() += A.transpose().lazyProduct(VA_);
-    Qux_.noalias() += B.transpose().lazyProduct(VA_);
-    Quu_.noalias() += B.transpose().lazyProduct(VB_);
+    add_value_hessian(k, Qxx_, Qux_, Quu_);
     if constexpr (nc > 0) {
       bool any = false;
       for (int i = 0; i < nc; ++i) {
@@ -94,12 +88,9 @@ auto AlDdp<Problem>::polish_sweep() noexcept -> double {
   for (int k = n_ - 1; k >= 0; --k) {
     const auto s = static_cast<std::size_t>(k);
     const StageDerivatives& st = stages_[s];
-    const Mxx& A = lti ? A_ : As_[s];
-    const Mxu& B = lti ? B_ : Bs_[s];
     Qx_ = st.lx;
     Qu_ = st.lu;
-    Qx_.noalias() += A.transpose().lazyProduct(Vx_);
-    Qu_.noalias() += B.transpose().lazyProduct(Vx_);
+    add_value_gradient(k, Vx_, Qx_, Qu_);
     if constexpr (nc > 0) {
       for (int i = 0; i < nc; ++i) {
         if (polish_active_[s](i) == 0.0) continue;
