@@ -51,7 +51,7 @@ class CylinderDynamics {
   Vector4<typename D1::Scalar> inverse_dynamics(const Eigen::MatrixBase<D1>& q_L, const Eigen::MatrixBase<D2>& qdot_L,
                                                 const Eigen::MatrixBase<D3>& qddot_L, double payload_mass = 0.0) const {
     using Scalar = typename D1::Scalar;
-    const LinkageState<Scalar> s = linkage_.evaluate_lengths(q_L);
+    const LinkageState<Scalar> s = linkage_.template evaluate_lengths<false>(q_L);
     const Vector4<Scalar> jl = s.dtheta_dL();
     const Vector4<Scalar> qdd = jl.cwiseProduct(qddot_L) + s.d2theta_dL2().cwiseProduct(qdot_L.cwiseProduct(qdot_L));
     return jl.cwiseProduct(joint_.inverse_dynamics(chain_pose(joint_.geometry(), s), jl.cwiseProduct(qdot_L),

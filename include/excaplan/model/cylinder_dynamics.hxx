@@ -13,7 +13,7 @@ EXCAPLAN_INLINE void CylinderDynamics::inverse_dynamics_jacobian(const Eigen::Ve
   // u = jl .* tau(theta(q_L), jl .* qdot_L, jl .* v + j2 .* qdot_L^2), jl = dtheta/dL and
   // j2, j3 its derivatives, each joint's a function of its own cylinder only. The chain rule on
   // the joint-space partials is exact and needs no AD (docs/design.md, Eq. (3)).
-  const LinkageState<double> s = linkage_.evaluate_lengths(q_L);
+  const LinkageState<double> s = linkage_.evaluate_lengths<false>(q_L);
   const Eigen::Vector4d jl = s.dtheta_dL(), j2 = s.d2theta_dL2(), j3 = s.d3theta_dL3();
   const Eigen::Vector4d w = jl.cwiseProduct(qdot_L);
   const Eigen::Vector4d qdot2 = qdot_L.cwiseProduct(qdot_L);
@@ -56,7 +56,7 @@ EXCAPLAN_INLINE void CylinderDynamics::terms_jacobian(const Eigen::Vector4d& q_L
 }
 
 EXCAPLAN_INLINE Eigen::Matrix4d CylinderDynamics::velocity_jacobian(const Eigen::Vector4d& q_L, const Eigen::Vector4d& qdot_L, double payload_mass, Eigen::Matrix4d& M_L) const noexcept {
-  const LinkageState<double> s = linkage_.evaluate_lengths(q_L);
+  const LinkageState<double> s = linkage_.evaluate_lengths<false>(q_L);
   const Eigen::Vector4d jl = s.dtheta_dL(), j2 = s.d2theta_dL2();
   // dtau/dqdot does not depend on qddot: evaluate at rest acceleration.
   const InverseDynamicsPartials<double> p =

@@ -66,7 +66,8 @@ ChainPose<typename Derived::Scalar> chain_pose(const Geometry& g, const Eigen::M
 }
 
 /// chain_pose() of a linkage state: the links' cosines and sines by angle addition from the
-/// joints' that the linkage found, with no trigonometric call.
+/// joints' that the linkage found, with no trigonometric call (link_angle is NaN for a state
+/// without angles, Linkage::evaluate_lengths<false>).
 template <typename Scalar>
 ChainPose<Scalar> chain_pose(const Geometry& g, const LinkageState<Scalar>& s) {
   ChainPose<Scalar> p;

@@ -11,6 +11,7 @@
 #include "excaplan/model/machine_parameters.hpp"
 
 #include <cmath>
+#include <limits>
 #include <ostream>
 
 namespace excaplan {
@@ -101,7 +102,9 @@ class PinCylinder {
     Scalar angle, cos, sin;
     ScalarMap<Scalar> length;
   };
-  template <typename Scalar>
+  /// Without `WithAngle` the angle is NaN (its acos is the dearest part, and the dynamics need
+  /// only the cosine and sine).
+  template <bool WithAngle = true, typename Scalar>
   AngleState<Scalar> angle_state(const Scalar& L) const {
     using std::acos;
     using std::sqrt;
@@ -109,7 +112,8 @@ class PinCylinder {
     // t = offset - sigma acos(kappa), and sin(acos(kappa)) = sqrt(1 - kappa^2).
     const Scalar across = Scalar(sigma_) * sqrt(Scalar(1) - kappa * kappa);
     AngleState<Scalar> out;
-    out.angle = Scalar(offset_) - Scalar(sigma_) * acos(kappa);
+    if constexpr (WithAngle) out.angle = Scalar(offset_) - Scalar(sigma_) * acos(kappa);
+    else out.angle = Scalar(std::numeric_limits<double>::quiet_NaN());
     out.cos = Scalar(cos_offset_) * kappa + Scalar(sin_offset_) * across;
     out.sin = Scalar(sin_offset_) * kappa - Scalar(cos_offset_) * across;
     out.length = length_at(rotate(out.cos, out.sin, r_.cast<Scalar>()));
@@ -376,16 +380,20 @@ class Linkage {
     return s;
   }
 
-  /// Both coordinates and the Jacobian terms from cylinder lengths.
-  template <typename Derived>
+  /// Both coordinates and the Jacobian terms from cylinder lengths. Without `Angles` the pitch
+  /// joints' angles q_theta(1..3) are NaN and only their cosines and sines are there: what the
+  /// dynamics read, without the acos and atan2 that are a fifth of their cost.
+  template <bool Angles = true, typename Derived>
   LinkageState<typename Derived::Scalar> evaluate_lengths(const Eigen::MatrixBase<Derived>& q_L) const {
     using Scalar = typename Derived::Scalar;
     LinkageState<Scalar> s;
     s.q_L = q_L;
-    const typename PinCylinder::AngleState<Scalar> b = boom_.angle_state(q_L(1));
-    const typename PinCylinder::AngleState<Scalar> a = arm_.angle_state(q_L(2));
+    const typename PinCylinder::AngleState<Scalar> b = boom_.angle_state<Angles>(q_L(1));
+    const typename PinCylinder::AngleState<Scalar> a = arm_.angle_state<Angles>(q_L(2));
     const typename BucketLinkage::Pins<Scalar> pins = bucket_.pins_from_length(q_L(3));
-    const Scalar tk = bucket_.angle_of(pins);
+    Scalar tk;
+    if constexpr (Angles) tk = bucket_.angle_of(pins);
+    else tk = Scalar(std::numeric_limits<double>::quiet_NaN());
     const ScalarMap<Scalar> k = bucket_.derivatives(pins);
     s.q_theta << q_L(0), b.angle, a.angle, tk;
     s.dL_dtheta << Scalar(1), b.length.first, a.length.first, k.first;
