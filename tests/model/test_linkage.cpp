@@ -96,6 +96,15 @@ TEST_CASE("the linkage's cos and sin of the pitch joints are those of its angles
       CHECK(std::abs(s.pitch_cos(j) - std::cos(s.q_theta(j + 1))) < 1e-12);
       CHECK(std::abs(s.pitch_sin(j) - std::sin(s.q_theta(j + 1))) < 1e-12);
     }
+    // Without the angles: the same state, bit for bit, but for the pitch angles (NaN).
+    const LinkageState<double> t = l.evaluate_lengths<false>(L);
+    CHECK(t.q_theta(0) == s.q_theta(0));
+    CHECK(t.q_theta.tail<3>().array().isNaN().all());
+    CHECK((t.pitch_cos.array() == s.pitch_cos.array()).all());
+    CHECK((t.pitch_sin.array() == s.pitch_sin.array()).all());
+    CHECK((t.dL_dtheta.array() == s.dL_dtheta.array()).all());
+    CHECK((t.d2L_dtheta2.array() == s.d2L_dtheta2.array()).all());
+    CHECK((t.d3L_dtheta3.array() == s.d3L_dtheta3.array()).all());
   }
 }
 
