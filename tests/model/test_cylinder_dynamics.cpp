@@ -1,3 +1,5 @@
+// Cylinder-space dynamics (eq. 3) against the joint-space route, finite differences and forward
+// AD. Its own translation unit: its two AD evaluations make it the heaviest test of the model.
 #include "support/finite_diff.hpp"
 #include "support/linear_algebra.hpp"
 #include "support/model_fixtures.hpp"
@@ -11,6 +13,7 @@ using namespace excaplan;
 // model_fixtures.hpp), so that the lateral terms reach the cylinder-space dynamics and their AD
 // and analytic derivatives too.
 using excaplan::test::machine;
+using AD12 = Eigen::AutoDiffScalar<Eigen::Matrix<double, 12, 1>>;  // x = [q_L; qdot_L], then v
 
 TEST_CASE("M_L = J_L^T M_theta J_L is symmetric positive definite", "[cylinder_dynamics]") {
   ON_BOTH_MACHINES();
@@ -62,15 +65,15 @@ TEST_CASE("h_L equals the cylinder forces needed for zero cylinder acceleration"
 
 TEST_CASE("AD derivatives of M_L and h_L w.r.t. x = [q_L; qdot_L] match finite differences", "[cylinder_dynamics][autodiff]") {
   ON_BOTH_MACHINES();
-  using AD = Eigen::AutoDiffScalar<Eigen::Matrix<double, 8, 1>>;
+  using AD = AD12;  // one AD type for the file: each costs seconds of compile time
   const CylinderDynamics& cd = machine().cylinder_dynamics();
   std::mt19937 rng(44);
   for (const Eigen::Vector4d& L : test::random_cylinder_lengths(20, 44, 1e-2)) {
     const Eigen::Vector4d Ld = test::random_velocity(rng, 0.3);
     Vector4<AD> La, Lda;
     for (int i = 0; i < 4; ++i) {
-      La(i) = AD(L(i), 8, i);
-      Lda(i) = AD(Ld(i), 8, 4 + i);
+      La(i) = AD(L(i), 12, i);
+      Lda(i) = AD(Ld(i), 12, 4 + i);
     }
     const auto t = cd.terms(La, Lda, 500.0);
     Eigen::Matrix<double, 8, 1> x;
@@ -79,7 +82,7 @@ TEST_CASE("AD derivatives of M_L and h_L w.r.t. x = [q_L; qdot_L] match finite d
         [&](const Eigen::Matrix<double, 8, 1>& s) { return cd.terms(s.head<4>(), s.tail<4>(), 500.0).h_L; }, x);
     for (int r = 0; r < 4; ++r) {
       const double scale = 1.0 + fd.row(r).cwiseAbs().maxCoeff();
-      CHECK((t.h_L(r).derivatives() - fd.row(r).transpose()).cwiseAbs().maxCoeff() < 1e-5 * scale);
+      CHECK((t.h_L(r).derivatives().head<8>() - fd.row(r).transpose()).cwiseAbs().maxCoeff() < 1e-5 * scale);
     }
     const Eigen::MatrixXd fdM = test::jacobian(
         [&](const Eigen::Matrix<double, 8, 1>& s) {
@@ -89,7 +92,7 @@ TEST_CASE("AD derivatives of M_L and h_L w.r.t. x = [q_L; qdot_L] match finite d
         x);
     for (int k = 0; k < 16; ++k) {
       const double scale = 1.0 + fdM.row(k).cwiseAbs().maxCoeff();
-      CHECK((t.M_L(k).derivatives() - fdM.row(k).transpose()).cwiseAbs().maxCoeff() < 1e-5 * scale);
+      CHECK((t.M_L(k).derivatives().head<8>() - fdM.row(k).transpose()).cwiseAbs().maxCoeff() < 1e-5 * scale);
     }
   }
 }
@@ -118,7 +121,7 @@ TEST_CASE("inverse_dynamics_jacobian (chain rule on joint-space partials) equals
   // Forward-mode AD in all 12 directions through the templated inverse dynamics, an evaluation
   // that shares no derivative code with the analytic Jacobian. Near the stroke ends too.
   ON_BOTH_MACHINES();
-  using AD = Eigen::AutoDiffScalar<Eigen::Matrix<double, 12, 1>>;
+  using AD = AD12;
   const CylinderDynamics& cd = machine().cylinder_dynamics();
   std::mt19937 rng(47);
   for (const double payload : {0.0, 1800.0}) {
