@@ -17,6 +17,7 @@
 //                 (insensitive to other processes sharing the core)
 //   budget_ratio  mean time per solve / 33.3 ms (the paper's slowest rate, 30 Hz)
 //   solved        fraction of solves with status `solved`
+//   infeasible, max_iterations, max_time   fractions of solves that ended with those statuses
 //
 // BM_MpcRecovery/<case>/<variant>: constraint-active recovery (issue 10, item 4). The machine
 // starts off a rest-to-rest reference move, at rest, under a constant estimated load
@@ -229,7 +230,7 @@ void BM_MpcSolve(benchmark::State& state, const Scenario* s, excaplan::local::Lo
   std::vector<double> wall, cpu;
   wall.reserve(n);
   cpu.reserve(n);
-  double iterations = 0.0, violation = 0.0, solved = 0.0;
+  double iterations = 0.0, violation = 0.0, solved = 0.0, infeasible = 0.0, out_of_iterations = 0.0, out_of_time = 0.0;
   std::size_t i = 0;
   for (auto _ : state) {
     const Sample& smp = s->samples[i];
@@ -240,6 +241,9 @@ void BM_MpcSolve(benchmark::State& state, const Scenario* s, excaplan::local::Lo
     iterations += p.iterations;
     violation = std::max(violation, p.max_violation());
     solved += p.status == excaplan::solver::Status::solved ? 1.0 : 0.0;
+    infeasible += p.status == excaplan::solver::Status::infeasible ? 1.0 : 0.0;
+    out_of_iterations += p.status == excaplan::solver::Status::max_iterations ? 1.0 : 0.0;
+    out_of_time += p.status == excaplan::solver::Status::max_time ? 1.0 : 0.0;
     benchmark::DoNotOptimize(p.states.back());
     if (++i == n) i = 0;  // a new pass starts cold: t goes back
   }
@@ -258,6 +262,9 @@ void BM_MpcSolve(benchmark::State& state, const Scenario* s, excaplan::local::Lo
   state.counters["us_per_iteration_cpu"] = 1e6 * total_cpu / std::max(iterations, 1.0);
   state.counters["budget_ratio"] = total / solves / (1.0 / 30.0);
   state.counters["solved"] = solved / solves;
+  state.counters["infeasible"] = infeasible / solves;
+  state.counters["max_iterations"] = out_of_iterations / solves;
+  state.counters["max_time"] = out_of_time / solves;
 }
 
 
