@@ -309,6 +309,9 @@ TEST_CASE("excavation: max_passes and stalled are reported", "[excavation][multi
   options.passes = 1;
   options.window_retries = -1;
   CHECK_THROWS_WITH(simulate_excavation(m, task, options), Catch::Contains("window_retries"));
+  options.window_retries = 2;
+  options.pass_dig_mu_strategy = "probing";  // an oracle, not a barrier update
+  CHECK_THROWS_WITH(simulate_excavation(m, task, options), Catch::Contains("pass_dig_mu_strategy"));
 }
 
 TEST_CASE("excavation: a window whose plans fail gives way to others before plan_failed", "[excavation][multipass]") {

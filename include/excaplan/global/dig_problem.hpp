@@ -32,9 +32,10 @@ inline nlp::Options dig_solver_defaults() {
   o.tolerance = 1e-6;
   o.constraint_tolerance = 1e-6;
   // Adaptive barrier, a smaller and faster-decaying first Hessian perturbation, no iterative
-  // refinement: far fewer iterations on both scenarios (docs/design.md, Solver settings).
+  // refinement: far fewer iterations on both scenarios. No MUMPS scaling: the same iterates,
+  // 10-25 % less time (docs/design.md, Solver settings).
   o.ipopt_string_options = {{"mu_strategy", "adaptive"}};
-  o.ipopt_integer_options = {{"min_refinement_steps", 0}};
+  o.ipopt_integer_options = {{"min_refinement_steps", 0}, {"mumps_scaling", 0}};
   o.ipopt_numeric_options = {{"perturb_dec_fact", 0.05}, {"first_hessian_perturbation", 1e-3}};
   return o;
 }

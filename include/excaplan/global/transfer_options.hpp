@@ -29,12 +29,13 @@ inline nlp::Options transfer_solver_defaults() {
   o.max_iterations = 300;
   o.constraint_tolerance = 1e-7;
   // Adaptive barrier (the monotone one stalled at a worse local point), the probing oracle (one
-  // affine-scaling solve per iteration) and no iterative refinement (MUMPS dominates):
-  // docs/design.md, Solver settings.
+  // affine-scaling solve per iteration), no iterative refinement and no MUMPS scaling (MUMPS
+  // dominates): docs/design.md, Solver settings.
   o.ipopt_string_options.emplace_back("mu_strategy", "adaptive");
   o.ipopt_string_options.emplace_back("mu_oracle", "probing");
   o.ipopt_string_options.emplace_back("fixed_mu_oracle", "probing");
   o.ipopt_integer_options.emplace_back("min_refinement_steps", 0);
+  o.ipopt_integer_options.emplace_back("mumps_scaling", 0);
   return o;
 }
 

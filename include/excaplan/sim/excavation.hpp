@@ -55,6 +55,10 @@ struct ExcavationOptions {
   /// With pass planning, the dig reference is the shape-preserving spline
   /// (WaypointTimingOptions::shape_preserving), which does not bend past the floor at a corner.
   bool shape_preserving_dig = true;
+  /// With pass planning, the dig NLP's barrier update (Ipopt's mu_strategy, "monotone" or
+  /// "adaptive"; empty: the planner's own). On cut ground the adaptive rule saves no iterations
+  /// and pays several solves for each (docs/design.md, Solver settings).
+  std::string pass_dig_mu_strategy = "monotone";
   double settle_time = 1.0;         ///< closed loop kept running after the global plan ends, s
   double grade_tolerance = 0.10;    ///< target_reached: every point within this of the goal, m
   double remaining_fraction = 0.05; ///< target_reached: soil above the goal below this × V_max

@@ -44,6 +44,8 @@ EXCAPLAN_INLINE void ExcavationOptions::check() const {
   if (!(positive(terrain_spacing) && terrain_spacing >= 1e-3))
     detail::raise("ExcavationOptions: terrain_spacing must be at least 1 mm");
   if (!(dig_max_step > 0.0)) detail::raise("ExcavationOptions: dig_max_step must be positive (infinity: unbounded)");
+  if (!(pass_dig_mu_strategy.empty() || pass_dig_mu_strategy == "monotone" || pass_dig_mu_strategy == "adaptive"))
+    detail::raise("ExcavationOptions: pass_dig_mu_strategy must be \"monotone\", \"adaptive\" or empty");
   goal.check();
   pass.check();
   layer_force.check();
@@ -134,6 +136,12 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   if (options.pass_planning) {
     planner_options.dig.max_step = std::min(planner_options.dig.max_step, options.dig_max_step);
     planner_options.timing.shape_preserving = planner_options.timing.shape_preserving || options.shape_preserving_dig;
+    if (!options.pass_dig_mu_strategy.empty()) {
+      auto& strings = planner_options.dig.solver.ipopt_string_options;
+      strings.erase(std::remove_if(strings.begin(), strings.end(), [](const auto& o) { return o.first == "mu_strategy"; }),
+                    strings.end());
+      strings.emplace_back("mu_strategy", options.pass_dig_mu_strategy);
+    }
   }
   const global::GlobalPlanner planner(model, planner_options);
   std::unique_ptr<GlobalReference> reference;
