@@ -6,7 +6,6 @@ foreach(src IN LISTS _examples)
   string(REGEX REPLACE "^[0-9][0-9]_" "" name ${stem})
   add_executable(excaplan_${name} ${src})
   target_link_libraries(excaplan_${name} PRIVATE excaplan_project_deps excaplan_project_flags)
-  target_compile_options(excaplan_${name} PRIVATE ${EXCAPLAN_TEST_COMPILE_OPTIONS})
   target_compile_definitions(excaplan_${name} PRIVATE EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endforeach()
 

@@ -6,7 +6,6 @@ include(Catch)
 add_library(excaplan_test_support OBJECT support/catch_main.cpp support/linear_algebra.cpp)
 target_include_directories(excaplan_test_support PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(excaplan_test_support PRIVATE excaplan_project_deps Catch2::Catch2 excaplan_project_flags)
-target_compile_options(excaplan_test_support PRIVATE ${EXCAPLAN_TEST_COMPILE_OPTIONS})
 set_source_files_properties(support/catch_main.cpp PROPERTIES
   COMPILE_OPTIONS "-O0;$<$<BOOL:${EXCAPLAN_SANITIZE}>:-fno-sanitize=all>")
 
@@ -31,7 +30,9 @@ foreach(area IN LISTS _areas)
   add_executable(${target} ${_sources} $<TARGET_OBJECTS:excaplan_test_support>)
   target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(${target} PRIVATE excaplan_project_deps Catch2::Catch2 excaplan_project_flags)
-  target_compile_options(${target} PRIVATE ${EXCAPLAN_TEST_COMPILE_OPTIONS})
+  if(area IN_LIST EXCAPLAN_TEST_COMPILE_AREAS)
+    target_compile_options(${target} PRIVATE ${EXCAPLAN_TEST_COMPILE_OPTIONS})
+  endif()
   target_compile_definitions(${target} PRIVATE
     EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" EXCAPLAN_BINARY_DIR="${PROJECT_BINARY_DIR}")
   # (UNITY_BUILD_MODE GROUP needs CMake 3.18; older ones build each file alone.)
