@@ -143,6 +143,18 @@ struct ExcavationResult {
 /// @brief Largest height of `surface` above the target over the region (0 when reached).
 double gap_to_target(const HeightProfile& surface, const Terrain& terrain);
 
+/// @brief The global planner's settings simulate_excavation() plans with: options.planner, and
+///        with pass planning the bounded dig steps, the shape-preserving dig timing and the pass
+///        dig's barrier update (ExcavationOptions::dig_max_step, shape_preserving_dig,
+///        pass_dig_mu_strategy).
+global::GlobalPlannerOptions pass_planner_options(const ExcavationOptions& options);
+
+/// @brief The ground a pass's transfers keep clear of (GlobalTask::ground): the pass's surface
+///        over its window, `ground` (as cut) up to 3 m beyond the region elsewhere. A
+///        TransferGround holds a terrain level beyond its region, which beyond a window's edge
+///        can lie below the soil standing there.
+HeightField pass_transfer_ground(const HeightProfile& ground, const Terrain& pass, const Terrain& region);
+
 /// @brief Runs the passes (file comment). Called once per finished pass, `on_pass` may report
 ///        progress. Planning failures come back in the status; bad set-up throws.
 ExcavationResult simulate_excavation(const Model& model, const global::GlobalTask& first_task,

@@ -101,10 +101,9 @@ EXCAPLAN_INLINE Terrain whole_region(const HeightProfile& ground, const Terrain&
   return t;
 }
 
-// The ground the transfers see: the pass's surface over its window, the ground as cut up to
-// 3 m beyond the region elsewhere (TransferGround holds a terrain level beyond its region,
-// which beyond a window's edge can be below the soil standing there).
-EXCAPLAN_INLINE HeightField transfer_ground(const HeightProfile& ground, const Terrain& pass, const Terrain& region) {
+}  // namespace detail
+
+EXCAPLAN_INLINE HeightField pass_transfer_ground(const HeightProfile& ground, const Terrain& pass, const Terrain& region) {
   const double a = std::max(ground.x_start(), std::min(region.x_min, pass.x_min) - 3.0);
   const double b = std::min(ground.x_end(), std::max(region.x_max, pass.x_max) + 3.0);
   const Eigen::Index n = std::max<Eigen::Index>(2, Eigen::Index(std::ceil((b - a) / 0.05)) + 1);
@@ -114,7 +113,19 @@ EXCAPLAN_INLINE HeightField transfer_ground(const HeightProfile& ground, const T
   return HeightField(x, z, "transfer ground");
 }
 
-}  // namespace detail
+EXCAPLAN_INLINE global::GlobalPlannerOptions pass_planner_options(const ExcavationOptions& options) {
+  global::GlobalPlannerOptions o = options.planner;
+  if (!options.pass_planning) return o;
+  o.dig.max_step = std::min(o.dig.max_step, options.dig_max_step);
+  o.timing.shape_preserving = o.timing.shape_preserving || options.shape_preserving_dig;
+  if (!options.pass_dig_mu_strategy.empty()) {
+    auto& strings = o.dig.solver.ipopt_string_options;
+    strings.erase(std::remove_if(strings.begin(), strings.end(), [](const auto& e) { return e.first == "mu_strategy"; }),
+                  strings.end());
+    strings.emplace_back("mu_strategy", options.pass_dig_mu_strategy);
+  }
+  return o;
+}
 
 EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const global::GlobalTask& first_task,
                                                      const ExcavationOptions& options,
@@ -132,17 +143,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   const double soil_before = detail::soil_total(plant, width);
 
   global::GlobalTask task = first_task;
-  global::GlobalPlannerOptions planner_options = options.planner;
-  if (options.pass_planning) {
-    planner_options.dig.max_step = std::min(planner_options.dig.max_step, options.dig_max_step);
-    planner_options.timing.shape_preserving = planner_options.timing.shape_preserving || options.shape_preserving_dig;
-    if (!options.pass_dig_mu_strategy.empty()) {
-      auto& strings = planner_options.dig.solver.ipopt_string_options;
-      strings.erase(std::remove_if(strings.begin(), strings.end(), [](const auto& o) { return o.first == "mu_strategy"; }),
-                    strings.end());
-      strings.emplace_back("mu_strategy", options.pass_dig_mu_strategy);
-    }
-  }
+  const global::GlobalPlannerOptions planner_options = pass_planner_options(options);
   const global::GlobalPlanner planner(model, planner_options);
   std::unique_ptr<GlobalReference> reference;
   std::unique_ptr<ClosedLoop> loop;
@@ -169,7 +170,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   // The dig's terrain, and the ground the transfers keep clear of, for a pass's window.
   const auto use_window = [&](const Terrain& t) {
     task.terrain = t;
-    if (options.pass_planning) task.ground = detail::transfer_ground(plant.terrain(), t, region);
+    if (options.pass_planning) task.ground = pass_transfer_ground(plant.terrain(), t, region);
   };
   const SoilModel site_soil(options.planning_soil.value_or(options.plant.parameters.soil), model.parameters());
   std::optional<HeightProfile> depth_cap;  // this pass's force-limited layer depth
