@@ -273,3 +273,47 @@ TEST_CASE("a cylinder-space plan at 20 ms knots is tracked through the interpola
   CHECK(r.tip_rms < 0.01);
   CHECK((m.cylinder_lengths(plant.q_theta()) - X.col(n).head<4>()).cwiseAbs().maxCoeff() < 2e-3);
 }
+
+TEST_CASE("a saturated axis at its limit leaves the others their commanded accelerations", "[controller]") {
+  const Model& m = default_model();
+  const Eigen::Vector4d q = test::pose_at(m, 7.0, 1.0, 1.8, 0.0);
+  const Eigen::Vector4d qdot(0.1, -0.05, 0.08, 0.1);
+  JointReference ref;
+  ref.q = q;
+  ref.q(0) += 0.001;  // small swing, arm and bucket errors
+  ref.q(2) += 0.002;
+  ref.q(3) -= 0.002;
+  ref.q(1) -= 0.5;    // the boom's saturates; through the inertia, so do the others' in the plain law
+  ref.qdot = qdot;
+  // Forward dynamics of the applied command: M qddot = J_theta u − h (no disturbance).
+  const MassMatrixDerivatives<double> d = m.joint_dynamics().mass_matrix_derivatives(q, 0.0);
+  const Eigen::Vector4d h = JointDynamics::nonlinear_effects_from(d, qdot);
+  const Eigen::Vector4d J = m.linkage().evaluate_angles(q).dL_dtheta;
+  const auto acceleration = [&](const Eigen::Vector4d& u) -> Eigen::Vector4d {
+    return d.M.partialPivLu().solve(J.cwiseProduct(u) - h);
+  };
+  FeedbackLinearizingPid::Options o;
+  o.limit_flow = false;  // the pumps' share would cut every axis on the boom's pump
+  FeedbackLinearizingPid decoupled(m, o);
+  o.decouple_saturation = false;
+  FeedbackLinearizingPid plain(m, o);
+  const ControlOutput a = decoupled.compute(q, qdot, ref, Eigen::Vector4d::Zero(), 1e-3);
+  const ControlOutput b = plain.compute(q, qdot, ref, Eigen::Vector4d::Zero(), 1e-3);
+  INFO("u " << a.u.transpose() << " / " << b.u.transpose());
+  REQUIRE(a.saturated);
+  CHECK(a.saturated_axes[1]);
+  CHECK_FALSE((a.saturated_axes[0] || a.saturated_axes[2] || a.saturated_axes[3]));
+  CHECK(a.u(1) == m.limits().force_max(1));
+  CHECK(b.u(1) == m.limits().force_max(1));
+  CHECK(a.u_pid == b.u_pid);
+  const Eigen::Vector4d qa = acceleration(a.u), qb = acceleration(b.u);
+  for (int j : {0, 2, 3}) {
+    INFO("axis " << j << ": commanded " << a.u_pid(j) << ", decoupled " << qa(j) << ", plain " << qb(j));
+    CHECK(std::abs(qa(j) - a.u_pid(j)) <= 1e-9 * (1.0 + std::abs(a.u_pid(j))));
+    CHECK(a.u(j) < m.limits().force_max(j));
+    CHECK(a.u(j) > m.limits().force_min(j));
+  }
+  // Without it the inertia's coupling to the boom moves the others off their commands.
+  CHECK((qb - b.u_pid).tail<3>().cwiseAbs().maxCoeff() > 1e-3);
+  CHECK(std::abs(qa(1)) < std::abs(a.u_pid(1)));  // the boom itself gets less than it asked for
+}

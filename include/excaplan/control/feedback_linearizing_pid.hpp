@@ -47,6 +47,10 @@ struct FeedbackLinearizingPidOptions {
   Eigen::Vector4d integral_limit = Eigen::Vector4d::Constant(5.0);
   /// Clamp the command to limits.force_min/max (else only report saturation).
   bool saturate = true;
+  /// With `saturate`: the other axes' forces are those that keep their commanded accelerations
+  /// while the saturated ones deliver their limits (the inertia couples them: a boom at its
+  /// limit otherwise drives the swing between its own limits).
+  bool decouple_saturation = true;
   /// Keep the commanded speeds within the pump flows (file comment).
   bool limit_flow = true;
 };
@@ -108,6 +112,11 @@ class FeedbackLinearizingPid {
                                  const Eigen::Vector4d& delta_hat, const Eigen::Vector4d& u_pid) noexcept;
 
   void clamp_integral(Eigen::Vector4d& integral) const noexcept;
+
+  // `decouple_saturation`: u with the axes beyond a limit at it and the others' forces chosen
+  // for their commanded accelerations `a` (joint space), repeated while one more saturates.
+  void decouple(const Eigen::Matrix4d& M, const Eigen::Vector4d& h, const Eigen::Vector4d& J,
+                const Eigen::Vector4d& delta_hat, const Eigen::Vector4d& a, Eigen::Vector4d& u) const noexcept;
 
   // Per-joint fraction of the speeds qdot_next (joint space) that the pumps can deliver; all ones
   // when no pump is over-demanded.

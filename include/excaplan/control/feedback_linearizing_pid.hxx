@@ -5,7 +5,10 @@
 #include "excaplan/control/feedback_linearizing_pid.hpp"
 #include "excaplan/model/pump_flow.hpp"
 
+#include <Eigen/Cholesky>
+
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 namespace excaplan {
@@ -71,9 +74,59 @@ EXCAPLAN_INLINE ControlOutput FeedbackLinearizingPid::compute(const Eigen::Vecto
     out.saturated_axes[size_t(j)] = u(j) > lim.force_max(j) || u(j) < lim.force_min(j);
     out.saturated = out.saturated || out.saturated_axes[size_t(j)];
   }
+  if (o.saturate && o.decouple_saturation && out.saturated) {
+    decouple(d.M, h, J, disturbance_estimate, acceleration, u);
+    // The axes at a limit now: the others' commands no longer carry the held axes' coupling.
+    for (int j = 0; j < 4; ++j)
+      out.saturated_axes[size_t(j)] = u(j) >= lim.force_max(j) || u(j) <= lim.force_min(j);
+  }
   out.u = o.saturate ? Eigen::Vector4d(u.cwiseMax(lim.force_min).cwiseMin(lim.force_max)) : u;
   last_ = out;
   return out;
+}
+
+EXCAPLAN_INLINE void FeedbackLinearizingPid::decouple(const Eigen::Matrix4d& M, const Eigen::Vector4d& h,
+                                                      const Eigen::Vector4d& J, const Eigen::Vector4d& delta_hat,
+                                                      const Eigen::Vector4d& a, Eigen::Vector4d& u) const noexcept {
+  const Limits& lim = model_->limits();
+  std::array<bool, 4> held{{false, false, false, false}};
+  for (int pass = 0; pass < 4; ++pass) {
+    // One axis at a time, the most beyond its limit: the others' excess may be only its coupling.
+    int worst = -1;
+    double excess = 0.0;
+    for (int j = 0; j < 4; ++j) {
+      if (held[size_t(j)]) continue;
+      const double e = std::max((u(j) - lim.force_max(j)) / std::abs(lim.force_max(j)),
+                                (lim.force_min(j) - u(j)) / std::abs(lim.force_min(j)));
+      if (e > excess) {
+        excess = e;
+        worst = j;
+      }
+    }
+    if (worst < 0) return;
+    held[size_t(worst)] = true;
+    u(worst) = std::clamp(u(worst), lim.force_min(worst), lim.force_max(worst));
+    // Held rows: M_SS qddot_S = J_S u_S − h_S + Delta_S − M_SF a_F; free rows keep a_F.
+    Eigen::Matrix4d A = Eigen::Matrix4d::Identity();
+    Eigen::Vector4d b = a;
+    for (int i = 0; i < 4; ++i) {
+      if (!held[size_t(i)]) continue;
+      b(i) = J(i) * u(i) - h(i) + delta_hat(i);
+      for (int k = 0; k < 4; ++k) {
+        if (held[size_t(k)]) A(i, k) = M(i, k);
+        else b(i) -= M(i, k) * a(k);
+      }
+    }
+    const Eigen::LLT<Eigen::Matrix4d> llt(A);
+    if (llt.info() != Eigen::Success) return;
+    const Eigen::Vector4d qddot = llt.solve(b);
+    const Eigen::Vector4d tau = M * qddot + h - delta_hat;
+    Eigen::Vector4d next = u;
+    for (int j = 0; j < 4; ++j)
+      if (!held[size_t(j)]) next(j) = tau(j) / J(j);
+    if (!detail::all_finite(next)) return;  // keeps the plain clamp of the command
+    u = next;
+  }
 }
 
 EXCAPLAN_INLINE Eigen::Vector4d FeedbackLinearizingPid::command(const Eigen::Matrix4d& M, const Eigen::Vector4d& h,
