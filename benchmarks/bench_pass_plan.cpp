@@ -6,8 +6,9 @@
 // pass_planner_options(). One benchmark iteration is one GlobalPlanner::plan(). Variants:
 //   pass      ExcavationOptions{} (the pass dig's monotone barrier update)
 //   adaptive  the same with the dig NLP's own adaptive barrier update (pass_dig_mu_strategy = "")
-// Counters: dig_iterations, transfer_iterations, success, volume (m³), time_dig and
-// time_transfers (s). Run:
+//   noscreen  `pass` without the dig's heel screening (pass_dig_heel_screen = 0)
+// Counters: dig_iterations, dig_solves (2 when the screened dig was re-solved),
+// transfer_iterations, success, volume (m³), time_dig and time_transfers (s). Run:
 //   taskset -c 1 ./build/benchmarks/bench_pass_plan --benchmark_repetitions=3 --benchmark_report_aggregates_only=true
 #include "excaplan/global/global_planner.hpp"
 #include "excaplan/io/scenario_json.hpp"
@@ -86,14 +87,17 @@ const Corpus& corpus() {
   return c;
 }
 
-void BM_PassPlan(benchmark::State& state, int pass, bool adaptive) {
+enum class Variant { pass, adaptive, noscreen };
+
+void BM_PassPlan(benchmark::State& state, int pass, Variant variant) {
   const Corpus& c = corpus();
   if (pass >= int(c.tasks.size())) {
     state.SkipWithError("no such pass in the corpus");
     return;
   }
   ExcavationOptions o;
-  if (adaptive) o.pass_dig_mu_strategy.clear();
+  if (variant == Variant::adaptive) o.pass_dig_mu_strategy.clear();
+  if (variant == Variant::noscreen) o.pass_dig_heel_screen = 0;
   const global::GlobalPlanner planner(*c.model, pass_planner_options(o));
   const global::GlobalTask& task = c.tasks[size_t(pass)];
   global::GlobalPlan plan;
@@ -103,6 +107,7 @@ void BM_PassPlan(benchmark::State& state, int pass, bool adaptive) {
     benchmark::DoNotOptimize(volume);
   }
   state.counters["dig_iterations"] = plan.dig.iterations;
+  state.counters["dig_solves"] = plan.dig.solves;
   state.counters["transfer_iterations"] = plan.approach.iterations + plan.carry.iterations;
   state.counters["success"] = plan.success() ? 1.0 : 0.0;
   state.counters["volume"] = plan.volume;
@@ -113,9 +118,10 @@ void BM_PassPlan(benchmark::State& state, int pass, bool adaptive) {
 
 void register_all() {
   for (int pass = 0; pass < 9; ++pass) {
-    for (bool adaptive : {false, true}) {
-      const std::string name = "BM_PassPlan/deep/" + std::to_string(pass) + (adaptive ? "/adaptive" : "/pass");
-      benchmark::RegisterBenchmark(name.c_str(), BM_PassPlan, pass, adaptive)->Unit(benchmark::kMillisecond);
+    for (const auto& [variant, label] : {std::pair{Variant::pass, "pass"}, std::pair{Variant::adaptive, "adaptive"},
+                                         std::pair{Variant::noscreen, "noscreen"}}) {
+      const std::string name = "BM_PassPlan/deep/" + std::to_string(pass) + "/" + label;
+      benchmark::RegisterBenchmark(name.c_str(), BM_PassPlan, pass, variant)->Unit(benchmark::kMillisecond);
     }
   }
 }

@@ -59,6 +59,11 @@ struct ExcavationOptions {
   /// "adaptive"; empty: the planner's own). On cut ground the adaptive rule saves no iterations
   /// and pays several solves for each (docs/design.md, Solver settings).
   std::string pass_dig_mu_strategy = "monotone";
+  /// With pass planning, the dig NLP's heel screening (DigOptions::heel_screen; negative: the
+  /// planner's own, 8 lines; 0: none). On cut ground the screened optimum often violates a heel
+  /// line and the full solve starts again; neither choice is faster on every job
+  /// (docs/design.md, Solver settings).
+  int pass_dig_heel_screen = -1;
   double settle_time = 1.0;         ///< closed loop kept running after the global plan ends, s
   double grade_tolerance = 0.10;    ///< target_reached: every point within this of the goal, m
   double remaining_fraction = 0.05; ///< target_reached: soil above the goal below this × V_max
@@ -144,9 +149,9 @@ struct ExcavationResult {
 double gap_to_target(const HeightProfile& surface, const Terrain& terrain);
 
 /// @brief The global planner's settings simulate_excavation() plans with: options.planner, and
-///        with pass planning the bounded dig steps, the shape-preserving dig timing and the pass
-///        dig's barrier update (ExcavationOptions::dig_max_step, shape_preserving_dig,
-///        pass_dig_mu_strategy).
+///        with pass planning the bounded dig steps, the shape-preserving dig timing, the pass
+///        dig's barrier update and heel screening (ExcavationOptions::dig_max_step,
+///        shape_preserving_dig, pass_dig_mu_strategy, pass_dig_heel_screen).
 global::GlobalPlannerOptions pass_planner_options(const ExcavationOptions& options);
 
 /// @brief The ground a pass's transfers keep clear of (GlobalTask::ground): the pass's surface

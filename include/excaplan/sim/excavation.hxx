@@ -124,6 +124,7 @@ EXCAPLAN_INLINE global::GlobalPlannerOptions pass_planner_options(const Excavati
                   strings.end());
     strings.emplace_back("mu_strategy", options.pass_dig_mu_strategy);
   }
+  if (options.pass_dig_heel_screen >= 0) o.dig.heel_screen = options.pass_dig_heel_screen;
   return o;
 }
 
