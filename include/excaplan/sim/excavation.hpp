@@ -56,7 +56,7 @@ struct ExcavationOptions {
   /// (WaypointTimingOptions::shape_preserving), which does not bend past the floor at a corner.
   bool shape_preserving_dig = true;
   /// With pass planning, the dig NLP's barrier update (Ipopt's mu_strategy, "monotone" or
-  /// "adaptive"; empty: the planner's own). On cut ground the adaptive rule saves no iterations
+  /// "adaptive"; empty: the planner's own). On cut ground the adaptive rule saves few iterations
   /// and pays several solves for each (docs/design.md, Solver settings).
   std::string pass_dig_mu_strategy = "monotone";
   /// With pass planning, the dig NLP's heel screening (DigOptions::heel_screen; negative: the
