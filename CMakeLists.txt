@@ -74,18 +74,19 @@ message(STATUS "excaplan components: core ${EXCAPLAN_COMPONENTS}")
 
 # Flags for the project's own binaries (never put on the INTERFACE targets).
 add_library(excaplan_project_flags INTERFACE)
-# Options for some test areas only, after the build type's: .ci/run compiles the areas whose
-# tests run little code (derivatives, identities, parsers) at -O0 in the sanitized build. The
-# areas that run closed loops stay optimised: their templates, instantiated at -O0 in the test,
-# would be the copies the linker keeps for the library too (docs/build-time.md).
-set(EXCAPLAN_TEST_COMPILE_OPTIONS "" CACHE STRING "Extra compile options of the test areas in EXCAPLAN_TEST_COMPILE_AREAS")
-set(EXCAPLAN_TEST_COMPILE_AREAS "" CACHE STRING "Test areas (tests/<area>) that get EXCAPLAN_TEST_COMPILE_OPTIONS")
 target_compile_options(excaplan_project_flags INTERFACE -Wall -Wextra -Wpedantic -Werror)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12)
   # GCC 12 reports false positives inside Eigen's vectorized small-vector code at -O2 and above.
   target_compile_options(excaplan_project_flags INTERFACE
     -Wno-array-bounds -Wno-stringop-overflow -Wno-maybe-uninitialized)
 endif()
+# Options for some test areas only, after the build type's: .ci/run compiles the areas whose
+# tests run little code (derivatives, identities, parsers) at -O0 in the sanitized build. The
+# areas that run closed loops stay optimised: their templates, instantiated at -O0 in the test,
+# would be the copies the linker keeps for the library too (docs/build-time.md).
+set(EXCAPLAN_TEST_COMPILE_OPTIONS "" CACHE STRING "Extra compile options of the test areas in EXCAPLAN_TEST_COMPILE_AREAS")
+set(EXCAPLAN_TEST_COMPILE_AREAS "" CACHE STRING "Test areas (tests/<area>) that get EXCAPLAN_TEST_COMPILE_OPTIONS")
+
 if(EXCAPLAN_SANITIZE)
   # UBSan without its alignment and null checks: under GCC those two instrument every memory
   # access of the Eigen code and double the compile time (docs/build-time.md), and ASan already

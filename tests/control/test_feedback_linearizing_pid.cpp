@@ -283,7 +283,7 @@ TEST_CASE("a saturated axis at its limit leaves the others their commanded accel
   ref.q(0) += 0.001;  // small swing, arm and bucket errors
   ref.q(2) += 0.002;
   ref.q(3) -= 0.002;
-  ref.q(1) -= 0.5;    // the boom's saturates; through the inertia, so do the others' in the plain law
+  ref.q(1) -= 0.5;    // the boom's command saturates; through the inertia, so do the others' in the plain law
   ref.qdot = qdot;
   // Forward dynamics of the applied command: M qddot = J_theta u − h (no disturbance).
   const MassMatrixDerivatives<double> d = m.joint_dynamics().mass_matrix_derivatives(q, 0.0);
