@@ -31,6 +31,7 @@
 #include "excaplan/sim/plant.hpp"
 
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <string>
 #include <vector>
@@ -69,6 +70,19 @@ struct ClosedLoopSample {
   double mpc_solve_ms = -1.0;               ///< solve time when the MPC ran at this step, else -1
   bool saturated = false;
 };
+
+/// @brief What the stop test of ClosedLoop::run() sees after each plant step (at the step's
+///        start, as the log).
+struct ClosedLoopProbe {
+  double t = 0.0;
+  Eigen::Vector4d q_theta = Eigen::Vector4d::Zero();            ///< true joint angles
+  Eigen::Vector4d q_theta_reference = Eigen::Vector4d::Zero();  ///< the global reference's
+  Eigen::Vector3d tip = Eigen::Vector3d::Zero();                ///< true tip in F_B (x, y, z)
+  Eigen::Vector3d tip_reference = Eigen::Vector3d::Zero();      ///< its global reference
+};
+
+/// @brief A supervisor's test: true stops ClosedLoop::run() after the step.
+using ClosedLoopStopTest = std::function<bool(const ClosedLoopProbe&)>;
 
 /// @brief Statistics of a run (the summary keys).
 struct ClosedLoopStats {
@@ -154,9 +168,11 @@ class ClosedLoop {
     controller_.set_reference(reference);
   }
 
-  /// @brief Runs until the plan clock reaches t_end; appends samples to `log` (if given) and
-  ///        accumulates `stats`.
-  void run(double t_end, ClosedLoopStats& stats, std::vector<ClosedLoopSample>* log = nullptr);
+  /// @brief Runs until the plan clock reaches t_end, or until `stop` (if given) returns true
+  ///        after a step; appends samples to `log` (if given) and accumulates `stats`.
+  /// @return true when `stop` ended the run.
+  bool run(double t_end, ClosedLoopStats& stats, std::vector<ClosedLoopSample>* log = nullptr,
+           const ClosedLoopStopTest& stop = {});
 
   double time() const noexcept { return t_; }
   const local::LocalPlanner& planner() const noexcept { return controller_.planner(); }

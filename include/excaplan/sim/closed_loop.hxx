@@ -128,7 +128,8 @@ EXCAPLAN_INLINE void ClosedLoop::restart(double t) {
   steps_ = 0;
 }
 
-EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::vector<ClosedLoopSample>* log) {
+EXCAPLAN_INLINE bool ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::vector<ClosedLoopSample>* log,
+                                     const ClosedLoopStopTest& stop) {
   using Clock = std::chrono::steady_clock;
   const auto wall_start = Clock::now();
   const double t_begin = t_;
@@ -136,7 +137,8 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
   if (log) log->reserve(log->size() + std::size_t((t_end - t_) / options_.dt_plant / log_every) + 2);
 
   ControllerOutput& out = out_;
-  while (t_ < t_end - 0.5 * options_.dt_plant) {
+  bool stopped = false;
+  while (!stopped && t_ < t_end - 0.5 * options_.dt_plant) {
     // The controller: the observer to this sample (with the input of the step just taken),
     // the MPC when due, the reference, the FL-PID command.
     const Vector8d measured = plant_->measured_state();
@@ -185,7 +187,8 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
 
     // Statistics against the global reference and the true disturbance.
     const local::ReferencePoint g = reference_->evaluate(t_);
-    const Eigen::Vector3d tip_global = tip_position_base(model_->geometry(), model_->joint_angles(g.q));
+    const Eigen::Vector4d q_global = model_->joint_angles(g.q);
+    const Eigen::Vector3d tip_global = tip_position_base(model_->geometry(), q_global);
     const Eigen::Vector3d tip = tip_position_base(model_->geometry(), Eigen::Vector4d(x_true.head<4>()));
     stats.tip_square_error_sum += (tip - tip_global).squaredNorm();
     ++stats.tip_samples;
@@ -222,11 +225,21 @@ EXCAPLAN_INLINE void ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
       s.saturated = r.saturated;
       log->push_back(s);
     }
+    if (stop) {
+      ClosedLoopProbe probe;
+      probe.t = t_;
+      probe.q_theta = x_true.head<4>();
+      probe.q_theta_reference = q_global;
+      probe.tip = tip;
+      probe.tip_reference = tip_global;
+      stopped = stop(probe);
+    }
     t_ += options_.dt_plant;
     ++steps_;
   }
   stats.simulated_time += t_ - t_begin;
   stats.wall_time += std::chrono::duration<double>(Clock::now() - wall_start).count();
+  return stopped;
 }
 
 EXCAPLAN_INLINE ClosedLoop::Options ClosedLoop::checked(const Options& o) {
