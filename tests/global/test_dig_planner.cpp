@@ -325,6 +325,38 @@ TEST_CASE("dig plan: bounded tip steps, and a shape-preserving timing that keeps
   CHECK(lowest_between(plan, true) >= -0.151 - 0.01);
 }
 
+TEST_CASE("dig plan: a rake bound keeps the heel from leading the tip", "[dig]") {
+  const Model& model = test::default_model();
+  const auto rake = [&](const Eigen::Vector3d& L) {
+    const Pose p = pose_of(model, L);
+    return std::atan2(p.heel(1) - p.tip(1), p.heel(0) - p.tip(0));
+  };
+  const auto largest_rake = [&](const DigPlan& plan) {
+    double r = -M_PI;
+    for (const Eigen::Vector3d& L : plan.L) r = std::max(r, rake(L));
+    return r;
+  };
+  // A pass at the foot of a wall an earlier pass left: the free plan dives down its face with
+  // the heel leading (measured 1.66 rad, 95°).
+  const HeightField surface = HeightField::from_points({{5.0, -1.0}, {8.45, -1.0}, {8.6, 0.0}, {10.0, 0.0}});
+  const HeightField floor = HeightField::from_points({{5.0, -1.01}, {10.0, -1.01}});
+  const Terrain t(surface, floor, 7.0, 8.6);
+  const DigPlan free = plan_dig(model, t, 0.0, nlp::Backend::ipopt, untimed());
+  REQUIRE(free.success());
+  const double bound = largest_rake(free) - 0.15;
+  REQUIRE(bound > 1.0);
+  DigOptions o = untimed();
+  o.max_rake = bound;
+  const DigPlan plan = plan_dig(model, t, 0.0, nlp::Backend::ipopt, o);
+  INFO(plan.message << "; largest rake " << largest_rake(free) << " free, " << largest_rake(plan) << " bounded");
+  REQUIRE(plan.success());
+  check_constraints(plan, t);
+  CHECK(largest_rake(plan) <= bound + 1e-6);
+  // The price: a dive no steeper than the bound allows takes little of a face this steep
+  // (measured 0.021 against 0.127 m³).
+  CHECK(plan.volume < free.volume);
+}
+
 TEST_CASE("dig plan: bad inputs are named at set-up", "[dig][errors]") {
   const Model& model = test::default_model();
   // Target above the surface in the region.

@@ -151,7 +151,35 @@ TEST_CASE("dig problem: sizes, row families and sparsity", "[dig]") {
     CHECK(gu(r) == Approx(0.09));
   }
 
+  // A rake bound: one row, on θ_0 (ρ falls as the bucket curls on this machine), whose bound is
+  // the bucket angle at which the bottom's rake, from the chain itself, is max_rake.
+  DigOptions raked = o;
+  raked.max_rake = 80.0 * M_PI / 180.0;
+  DigProblem rp(model, flat(-0.4), 0.0, raked);
+  REQUIRE(rp.row_count(DigConstraint::rake_max) == 1);
+  CHECK(p.row_count(DigConstraint::rake_max) == 0);
+  CHECK(rp.num_constraints() == p.num_constraints() + 1);
+  {
+    Eigen::VectorXd rgl(rp.num_constraints()), rgu(rp.num_constraints());
+    Eigen::VectorXd rxl(rp.num_variables()), rxu(rp.num_variables());
+    rp.bounds(rxl, rxu, rgl, rgu);
+    const int r = rp.row_offset(DigConstraint::rake_max);
+    REQUIRE(std::isfinite(rgl(r)));
+    CHECK(rgu(r) == nlp::infinity);
+    const InverseKinematicsResult ik = model.inverse_kinematics(Eigen::Vector3d(7.0, -0.5, rgl(r)), 0.0);
+    REQUIRE(ik.ok());
+    const ChainPose<double> c = chain_pose(model.geometry(), ik.q_theta);
+    CHECK(std::atan2(c.heel.y() - c.tip.y(), c.heel.x() - c.tip.x()) == Approx(raked.max_rake).epsilon(1e-9));
+    Eigen::VectorXd rg(rp.num_constraints());
+    const Eigen::VectorXd x = random_point(rp, rng);
+    REQUIRE(rp.constraints(x, rg));
+    CHECK(rg(r) == Approx(model.tip_pose_from_lengths(Eigen::Vector4d(0.0, x(0), x(1), x(2)))(2)).epsilon(1e-12));
+  }
+
   DigOptions bad = o;
+  bad.max_rake = 0.0;
+  CHECK_THROWS_AS(DigProblem(model, flat(-0.4), 0.0, bad), excaplan::invalid_argument);
+  bad = o;
   bad.max_step = 0.0;
   CHECK_THROWS_AS(DigProblem(model, flat(-0.4), 0.0, bad), excaplan::invalid_argument);
   bad.max_step = std::nan("");
@@ -165,7 +193,10 @@ TEST_CASE("dig problem: gradient, Jacobian and Hessian against finite difference
   for (int segments : {20, 7}) {
     DigOptions o;
     o.segments = segments;
-    if (segments == 7) o.max_step = 0.4;  // the step rows too
+    if (segments == 7) {  // the step and rake rows too
+      o.max_step = 0.4;
+      o.max_rake = 1.3;
+    }
     DigProblem p(model, terrain, 0.0, o);
     std::mt19937 rng(5u + unsigned(segments));
     for (int r = 0; r < 3; ++r) {

@@ -54,6 +54,12 @@ struct DigOptions {
   double w_v = 10.0;                            ///< weight of the volume, 1/m³
   Eigen::Vector3d W_diag = Eigen::Vector3d::Ones();  ///< [boom, arm, bucket] travel weights
   double clearance_min = 5.0 * M_PI / 180.0;    ///< α_min, rad (docs/design.md, section III-A)
+  /// Largest rake ρ of the bucket bottom (its inclination above the horizontal, heel − tip),
+  /// rad; infinity: none (the paper's NLP). Past 90° the heel leads the tip, and the soil's
+  /// resistance (the earthmoving equation's factors) grows several times over while it pushes
+  /// the bucket away from the cut. The bucket only curls during a dig, so one row bounds the
+  /// first waypoint (docs/excavation.md, The pass guard).
+  double max_rake = std::numeric_limits<double>::infinity();
   double min_advance = 1e-3;                    ///< x_{k−1} − x_k ≥ this, m ("x decreasing")
   /// Longest tip step |E_k − E_{k−1}|, m (infinity: no such rows, the paper's NLP). The swept
   /// volume and the target rows see the path only at its waypoints; the timed spline between
@@ -82,13 +88,14 @@ enum class DigConstraint : int {
   x_decreasing,         ///< x_k − x_{k−1} ≤ −min_advance, k = 1 … n₂
   theta_nondecreasing,  ///< θ_k − θ_{k−1} ≥ 0, k = 1 … n₂
   theta_max,            ///< θ_n₂ ≤ π (with θ non-decreasing: every θ_k)
+  rake_max,             ///< ρ ≤ max_rake at the waypoint of largest rake (no row when max_rake = ∞)
   step_length,          ///< |E_k − E_{k−1}|² ≤ max_step², k = 1 … n₂ (m²; no rows when max_step = ∞)
   clearance,            ///< α_k ≥ α_min (sine product form, m²), k = 0 … n₂−1
   heel,                 ///< H_k on or above the line E_{j−1}E_j (m²), 1 ≤ j ≤ k ≤ n₂
   swept_volume,         ///< V_swept − V ≥ 0
   capacity,             ///< V_cap(θ_n₂) − V ≥ 0
 };
-inline constexpr int kDigConstraintFamilies = 12;
+inline constexpr int kDigConstraintFamilies = 13;
 
 /// @brief Name of a constraint family, e.g. "clearance".
 inline const char* to_string(DigConstraint c) noexcept {
@@ -100,6 +107,7 @@ inline const char* to_string(DigConstraint c) noexcept {
     case DigConstraint::x_decreasing: return "x_decreasing";
     case DigConstraint::theta_nondecreasing: return "theta_nondecreasing";
     case DigConstraint::theta_max: return "theta_max";
+    case DigConstraint::rake_max: return "rake_max";
     case DigConstraint::step_length: return "step_length";
     case DigConstraint::clearance: return "clearance";
     case DigConstraint::heel: return "heel";
@@ -123,6 +131,8 @@ inline void validate_dig_options(const global::DigOptions& o) {
     raise("dig: DigOptions::W_diag must be positive and finite");
   if (!std::isfinite(o.clearance_min) || !(o.clearance_min >= 0.0 && o.clearance_min < 0.5 * M_PI))
     raise("dig: DigOptions::clearance_min must lie in [0, pi/2) rad");
+  if (std::isnan(o.max_rake) || !(o.max_rake > 0.0))
+    raise("dig: DigOptions::max_rake must be positive (infinity: no bound)");
   if (!std::isfinite(o.min_advance) || !(o.min_advance >= 0.0))
     raise("dig: DigOptions::min_advance must be non-negative and finite");
   if (std::isnan(o.max_step) || !(o.max_step > 0.0))
@@ -143,7 +153,8 @@ namespace excaplan::global {
 /// - the tip on the surface at k = 0 and k = n₂, below it and above the target in between;
 /// - x_0 ≤ x_max and x_n₂ ≥ x_min; x_k ≤ x_{k−1} − min_advance (digging toward the cabin), so
 ///   every x_k lies in [x_min, x_max];
-/// - θ_k ≥ θ_{k−1} and θ_n₂ ≤ π, so every θ_k ≤ π;
+/// - θ_k ≥ θ_{k−1} and θ_n₂ ≤ π, so every θ_k ≤ π; with a finite DigOptions::max_rake the
+///   bottom's rake at most max_rake, as a bound on θ_0 (or θ_n₂, by the sign of dρ/dθ);
 /// - with a finite DigOptions::max_step, |E_k − E_{k−1}|² ≤ max_step², k = 1 … n₂;
 /// - clearance, k = 0 … n₂−1: with the backward path direction b_k = −(E_{k+1} − E_k) and the
 ///   bottom line u_k = H_k − E_k (|u_k| = ℓ fixed by the bucket), the signed clearance angle is
@@ -313,6 +324,9 @@ class DigProblem final : public nlp::Problem {
   int n_ = 0, N_ = 0;
   double bottom_length_ = 1.0;
   double clearance_distance_ = 0.0;  // ℓ sin α_min
+  // ρ = ρ_a + s (θ − θ_a) with s = ±1 (the bottom line is fixed in the bucket): max_rake as a
+  // bound on θ, a lower one on θ_0 when s < 0, an upper one on θ_n₂ when s > 0.
+  double rake_slope_ = -1.0, rake_theta_ = 0.0;
   double travel_scale_ = 1.0;  // w_d n₂
   double volume_max_ = 0.0;    // V_max, the objective's offset
   std::vector<RowInfo> rows_;

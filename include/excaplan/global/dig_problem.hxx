@@ -35,6 +35,22 @@ EXCAPLAN_INLINE DigProblem::DigProblem(const Model& model, const Terrain& terrai
   clearance_distance_ = bottom_length_ * std::sin(options_.clearance_min);
   travel_scale_ = options_.w_d * double(n_);
   volume_max_ = model_.parameters().bucket_capacity.volume_max;
+  if (std::isfinite(options_.max_rake)) {
+    const auto pose = [&](double bucket_stroke, double& rho, double& theta) {
+      Eigen::Vector4d q_L;
+      q_L << swing_, 0.5 * (lim.cylinder_length_min.head<2>() + lim.cylinder_length_max.head<2>()), bucket_stroke;
+      const Eigen::Vector4d q = model_.joint_angles(q_L);
+      const ChainPose<double> p = chain_pose(g, q);
+      rho = std::atan2(p.heel.y() - p.tip.y(), p.heel.x() - p.tip.x());
+      theta = model_.tip_pose(q)(2);
+    };
+    const double lo = lim.cylinder_length_min(2), hi = lim.cylinder_length_max(2);
+    double rho_a, theta_a, rho_b, theta_b;
+    pose(lo + 0.45 * (hi - lo), rho_a, theta_a);
+    pose(lo + 0.55 * (hi - lo), rho_b, theta_b);
+    rake_slope_ = (rho_b - rho_a) / (theta_b - theta_a) < 0.0 ? -1.0 : 1.0;
+    rake_theta_ = theta_a + (options_.max_rake - rho_a) / rake_slope_;
+  }
   build_rows();
   waypoints_.resize(size_t(N_));
   cached_x_ = Eigen::VectorXd::Constant(num_variables(), std::numeric_limits<double>::quiet_NaN());
@@ -124,6 +140,10 @@ EXCAPLAN_INLINE void DigProblem::bounds(Eigen::Ref<Eigen::VectorXd> x_lower, Eig
       case DigConstraint::theta_max:
         lo = -inf;
         hi = M_PI;
+        break;
+      case DigConstraint::rake_max:
+        (rake_slope_ < 0.0 ? lo : hi) = rake_theta_;
+        if (rake_slope_ > 0.0) lo = -inf;
         break;
       case DigConstraint::step_length:
         lo = -inf;
@@ -317,6 +337,11 @@ EXCAPLAN_INLINE void DigProblem::build_rows() {
   for (int k = 1; k <= n_; ++k) add(DigConstraint::theta_nondecreasing, k, 0, {k - 1, k}, false);
   family(DigConstraint::theta_max);
   add(DigConstraint::theta_max, n_, 0, {n_}, false);
+  family(DigConstraint::rake_max);
+  if (std::isfinite(options_.max_rake)) {
+    const int k = rake_slope_ < 0.0 ? 0 : n_;
+    add(DigConstraint::rake_max, k, 0, {k}, false);
+  }
   family(DigConstraint::step_length);
   if (std::isfinite(options_.max_step))
     for (int k = 1; k <= n_; ++k) add(DigConstraint::step_length, k, 0, {k - 1, k}, false);
@@ -408,7 +433,8 @@ EXCAPLAN_INLINE void DigProblem::evaluate_row(int r, int order, const Eigen::Ref
       }
       break;
     }
-    case DigConstraint::theta_max: {
+    case DigConstraint::theta_max:
+    case DigConstraint::rake_max: {
       t.value = yk(DigWaypoint::kTheta);
       const int a = t.add(k, DigWaypoint::kTheta);
       if (order >= 1) t.gradient(a) = 1.0;
