@@ -164,6 +164,7 @@ TEST_CASE("transfer: gradient, Jacobian and Hessian against finite differences",
     add_ground(task, which == 0 ? global::GroundContact::end : global::GroundContact::start);
     TransferOptions o;
     o.force_limits = true;  // every row family
+    o.clearance_contact_samples = 3;  // and the samples next to the contact end
     TransferProblem p(m, task, o);
     Eigen::VectorXd x(p.num_variables());
     p.initial_guess(x);
@@ -213,6 +214,12 @@ TEST_CASE("transfer: the constraint rows are those of eqs. (8) and (9)", "[trans
   TransferProblem p3g(m, grounded, o);
   CHECK(p3g.clearance_rows() == 2 * o.clearance_samples);  // tip and heel per sample
   CHECK(p3g.num_constraints() == p3f.num_constraints() + 2 * o.clearance_samples);
+  TransferOptions dense = o;  // samples next to the contact end as well
+  dense.clearance_contact_samples = 3;
+  CHECK(TransferProblem(m, grounded, dense).clearance_rows() == 2 * (o.clearance_samples + 3));
+  TransferTask floating = carry_task(m);  // without a contact end there are none
+  add_ground(floating, global::GroundContact::none);
+  CHECK(TransferProblem(m, floating, dense).clearance_rows() == 2 * o.clearance_samples);
   o.flow_limits = false;
   CHECK(TransferProblem(m, carry_task(m), o).flow_rows() == 0);
   CHECK(o.theta_samples == 32);  // β₁…β₆ move (β₇ = β₈ at rest)

@@ -73,6 +73,10 @@ struct TransferOptions {
   /// clearance from the task's ground (when it has one). Between samples the curve may dip
   /// below the sampled clearance by a few millimetres (tests/global/test_transfer_problem.cpp).
   int clearance_samples = 16;
+  /// Further samples between the contact end and its nearest uniform sample (none without a
+  /// contact end): the curve arrives there at the dig's speed and can cut the top of a wall
+  /// beside the dig's start. Pass planning on cut ground uses 3 (sim/excavation.hpp).
+  int clearance_contact_samples = 0;
   /// Clearance of tip and heel above the ground, m (room for tracking errors of the MPC).
   double clearance_margin = 0.1;
   /// At the end that touches the ground, the margin grows linearly from 0 over this part of

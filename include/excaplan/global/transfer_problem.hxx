@@ -293,6 +293,8 @@ EXCAPLAN_INLINE void TransferProblem::validate() const {
     excaplan::detail::raise("transfer: flow_fraction must lie in (0, 1]");
   if (o.clearance_samples < 0 || o.clearance_samples > 200)
     excaplan::detail::raise("transfer: clearance_samples must lie in [0, 200]");
+  if (o.clearance_contact_samples < 0 || o.clearance_contact_samples > 50)
+    excaplan::detail::raise("transfer: clearance_contact_samples must lie in [0, 50]");
   if (!(o.clearance_margin >= 0.0 && std::isfinite(o.clearance_margin)))
     excaplan::detail::raise("transfer: clearance_margin must be finite and non-negative");
   if (!(o.clearance_ramp > 0.0 && o.clearance_ramp <= 1.0))
@@ -416,9 +418,17 @@ EXCAPLAN_INLINE void TransferProblem::build_rows() {
   flow_rows_ = r - flow_begin;
   if (task_.ground.enabled) {
     const int n = options_.clearance_samples;
-    for (int m = 1; m <= n; ++m) {
+    // Uniform samples, and more within the gap next to the contact end: there the curve runs
+    // fastest into the dig, past a wall the uniform samples straddle.
+    std::vector<double> samples;
+    for (int m = 1; m <= n; ++m) samples.push_back(double(m) / double(n + 1));
+    const int nc = task_.ground.contact == GroundContact::none ? 0 : options_.clearance_contact_samples;
+    for (int j = 1; j <= nc; ++j) {
+      const double gap = double(j) / double((nc + 1) * (n + 1));
+      samples.push_back(task_.ground.contact == GroundContact::start ? gap : 1.0 - gap);
+    }
+    for (const double s : samples) {
       ClearanceRow row;
-      const double s = double(m) / double(n + 1);
       row.basis = TransferCurve::basis(s);
       const double from_contact = task_.ground.contact == GroundContact::start ? s
                                   : task_.ground.contact == GroundContact::end ? 1.0 - s
