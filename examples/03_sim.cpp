@@ -166,7 +166,10 @@ int main(int argc, char** argv) {
     run = simulate_excavation(model, scenario.task, options, [&](const PassResult& p, int pass) {
       std::cerr << "excaplan_sim: pass " << pass << ": volume " << p.volume << " m3, remaining " << p.remaining_volume
                 << " m3, largest gap " << p.gap.max_abs << " m, global plan " << p.plan_time << " s, t = " << p.end_time
-                << " s\n";
+                << " s";
+      if (p.stop != PassStop::none)
+        std::cerr << " (guard: " << to_string(p.stop) << " at t = " << p.stop_time << " s)";
+      std::cerr << '\n';
     });
   } catch (const std::exception& e) {
     cli::fail(e.what());
@@ -266,6 +269,8 @@ int main(int argc, char** argv) {
                         {"transfer_iterations", p.transfer_iterations},
                         {"reference_max_flow_ratio", std::max(p.plan.approach.max_flow_ratio, p.plan.carry.max_flow_ratio)},
                         {"plan_status", nlp::to_string(p.plan.status)},
+                        {"guard_stop", to_string(p.stop)},
+                        {"guard_stop_time_s", p.stop == PassStop::none ? io::Json() : io::Json(p.stop_time)},
                         {"gap_m", {{"mean_abs", p.gap.mean_abs}, {"max_abs", p.gap.max_abs},
                                    {"max_above", p.gap.max_above}, {"max_below", p.gap.max_below}}},
                         {"max_violation", families(p.stats.max_violation)},

@@ -274,9 +274,11 @@ TEST_CASE("excavation: max_passes and stalled are reported", "[excavation][multi
   REQUIRE(one.passes.size() == 1);
   CHECK(one.passes[0].remaining_volume > 0.05);
   // Every pass "removes too little" when a pass must remove 100 buckets: stalled after two.
+  // Without the pass guard, whose first stop over a window does not count (its own test below).
   options = deterministic(5);
   options.pass.fill = 0.3;
   options.stall_fraction = 100.0;
+  options.guard_depth = options.guard_outside_depth = std::numeric_limits<double>::infinity();
   global::GlobalTask deeper = task;
   deeper.terrain = flat_task(0.8, 7.0, 9.0);
   const ExcavationResult stalled = simulate_excavation(m, deeper, options);

@@ -16,6 +16,7 @@
 #include "excaplan/sim/plant.hpp"
 
 #include <functional>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
@@ -52,6 +53,14 @@ struct ExcavationOptions {
   /// With pass planning, the dig NLP's longest tip step (DigOptions::max_step, the smaller of
   /// the two), m: between waypoints far apart the timed reference leaves the floor.
   double dig_max_step = 0.3;
+  /// With pass planning, the dig NLP's largest bucket rake (DigOptions::max_rake, the smaller of
+  /// the two), rad: a dive down a far wall with the heel leading meets several times the
+  /// resistance, which pushes the tip into the wall.
+  double dig_max_rake = 85.0 * M_PI / 180.0;
+  /// With pass planning, the approach's extra clearance samples next to the dig's start
+  /// (TransferOptions::clearance_contact_samples, the larger of the two): a dig that starts at
+  /// the foot of a wall left by an earlier pass has the approach cut its top otherwise.
+  int approach_contact_samples = 3;
   /// With pass planning, the dig reference is the shape-preserving spline
   /// (WaypointTimingOptions::shape_preserving), which does not bend past the floor at a corner.
   bool shape_preserving_dig = true;
@@ -81,6 +90,27 @@ struct ExcavationOptions {
   /// The soil the pass planner assumes, as a site survey would give it; unset: the plant's own
   /// (plant.parameters.soil), which is exact knowledge of the simulated truth.
   std::optional<Soil> planning_soil;
+  /// The pass guard: a pass stops, holds still for guard_hold_time and lifts the bucket out to
+  /// the dump pose when, with the tip cutting, it is more than guard_depth below the goal and
+  /// more than guard_offset deeper below it than its reference (a bucket pushed off a steep
+  /// wall cuts it several times as deep; a plan that dips below the goal is not the tracking's
+  /// fault, and stopping would not mend it), or more than guard_tracking_error off its
+  /// reference (off by default: a tip that lags along its path, behind a reference faster than
+  /// the pumps, catches up once the reference ends), m. Beyond the dig
+  /// region, where the goal is the ground itself, guard_outside_depth replaces guard_depth: a
+  /// dive down a wall of the region pushes the tip a few cm into it, which cuts its top by
+  /// ~10 cm. guard_depth leaves the stop room within grade_tolerance. Left to run, the
+  /// reference drags the bucket down through the goal (docs/excavation.md, The pass guard).
+  /// Infinity: off. The lift out runs at the careful speed (guard_speed_factor).
+  double guard_depth = 0.08;
+  double guard_outside_depth = 0.15;
+  double guard_offset = 0.04;
+  double guard_tracking_error = std::numeric_limits<double>::infinity();
+  double guard_hold_time = 0.3;  ///< s
+  /// The next pass over a window the guard stopped digs at this fraction of the usual speed
+  /// (WaypointTimingOptions::speed_factor) and enters the soil from rest: the soil's force
+  /// then builds up no faster than the observer follows it.
+  double guard_speed_factor = 0.5;
   double terrain_spacing = 0.02;    ///< grid of the plant's height profile, m
   bool keep_log = true;             ///< keep every ClosedLoopSample (one per log_every plant steps)
 
@@ -98,6 +128,19 @@ inline const char* to_string(ReplanCause cause) noexcept {
     case ReplanCause::none: return "none";
     case ReplanCause::volume: return "volume";
     case ReplanCause::failed: return "failed";
+  }
+  return "unknown";
+}
+
+/// @brief Why the pass guard stopped a pass (ExcavationOptions::guard_depth).
+enum class PassStop { none, below_goal, off_reference };
+
+/// @brief "none", "below_goal" or "off_reference".
+inline const char* to_string(PassStop stop) noexcept {
+  switch (stop) {
+    case PassStop::none: return "none";
+    case PassStop::below_goal: return "below_goal";
+    case PassStop::off_reference: return "off_reference";
   }
   return "unknown";
 }
@@ -123,6 +166,11 @@ struct PassResult {
   double remaining_volume = 0.0;  ///< soil left above the goal after it, m³
   GoalGap gap;                  ///< the ground against the goal after it
   double start_time = 0.0, end_time = 0.0;  ///< plan clock, s
+  /// The pass guard: why it stopped the pass (none: it ran to its end), when, and the carry to
+  /// the dump pose after the lift out (its plan time is in plan_time and transfer_time).
+  PassStop stop = PassStop::none;
+  double stop_time = 0.0;
+  global::TransferPlan retreat;
   ClosedLoopStats stats;        ///< the closed loop of this pass
 };
 

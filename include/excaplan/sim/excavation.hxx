@@ -8,6 +8,7 @@
 #include "excaplan/local/global_reference.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -39,11 +40,20 @@ EXCAPLAN_INLINE void ExcavationOptions::check() const {
   if (!non_negative(remaining_fraction)) detail::raise("ExcavationOptions: remaining_fraction must be non-negative");
   if (!non_negative(stall_fraction)) detail::raise("ExcavationOptions: stall_fraction must be non-negative");
   if (!positive(volume_check)) detail::raise("ExcavationOptions: volume_check must be positive");
+  if (!(guard_depth >= 0.0 && guard_outside_depth >= 0.0 && guard_offset >= 0.0 && guard_tracking_error > 0.0 &&
+        non_negative(guard_hold_time)))
+    detail::raise("ExcavationOptions: guard_depth, guard_outside_depth and guard_offset must be non-negative, "
+                  "guard_tracking_error positive (infinity: off) and guard_hold_time finite and non-negative");
+  if (!(guard_speed_factor > 0.0 && guard_speed_factor <= 1.0))
+    detail::raise("ExcavationOptions: guard_speed_factor must lie in (0, 1]");
   if (window_retries < 0 || window_retries > 100)
     detail::raise("ExcavationOptions: window_retries must lie in [0, 100]");
   if (!(positive(terrain_spacing) && terrain_spacing >= 1e-3))
     detail::raise("ExcavationOptions: terrain_spacing must be at least 1 mm");
   if (!(dig_max_step > 0.0)) detail::raise("ExcavationOptions: dig_max_step must be positive (infinity: unbounded)");
+  if (!(dig_max_rake > 0.0)) detail::raise("ExcavationOptions: dig_max_rake must be positive (infinity: unbounded)");
+  if (approach_contact_samples < 0 || approach_contact_samples > 50)
+    detail::raise("ExcavationOptions: approach_contact_samples must lie in [0, 50]");
   if (!(pass_dig_mu_strategy.empty() || pass_dig_mu_strategy == "monotone" || pass_dig_mu_strategy == "adaptive"))
     detail::raise("ExcavationOptions: pass_dig_mu_strategy must be \"monotone\", \"adaptive\" or empty");
   goal.check();
@@ -101,6 +111,70 @@ EXCAPLAN_INLINE Terrain whole_region(const HeightProfile& ground, const Terrain&
   return t;
 }
 
+// How the pass guard gets the bucket out (ExcavationOptions::guard_depth): hold still where it
+// stopped, lift the tip straight up at its bucket angle until it clears the ground within a
+// bucket length, then carry to the dump pose like phase 3.
+struct Retreat {
+  GlobalTrajectory trajectory;  // hold, lift (the phase-2 slot), carry
+  global::TransferPlan carry;
+  double plan_time = 0.0;
+};
+
+EXCAPLAN_INLINE Retreat plan_retreat(const Model& model, const Plant& plant, const global::GlobalPlanner& planner,
+                                     const WaypointTimingOptions& lift_timing, const global::GlobalTask& task,
+                                     const Terrain& region, const Eigen::Vector4d& q_dump, nlp::Backend backend,
+                                     double hold_time) {
+  using Clock = std::chrono::steady_clock;
+  const auto start = Clock::now();
+  Retreat out;
+  const Eigen::Vector4d q0 = plant.q_theta();
+  const Eigen::Vector3d e0 = model.tip_pose(q0);
+  const HeightProfile& cut = plant.cut_surface();
+  const global::TransferOptions& carry_options = planner.options().carry;
+  double top = -std::numeric_limits<double>::infinity();
+  const double reach = model.geometry().bucket_length;
+  for (int k = -8; k <= 8; ++k) top = std::max(top, cut.height(e0(0) + reach * k / 8.0));
+  top += carry_options.clearance_margin + 0.1;
+  std::vector<Eigen::Vector4d> lift{model.cylinder_lengths(q0)};
+  for (double z = e0(1) + 0.05; lift.back()(0) == q0(0); z += 0.05) {
+    const InverseKinematicsResult ik = model.inverse_kinematics(Eigen::Vector3d(e0(0), std::min(z, top), e0(2)), q0(0));
+    if (!ik.ok()) break;  // as high as this bucket angle reaches
+    lift.push_back(ik.q_L);
+    if (z >= top) break;
+  }
+  if (lift.size() < 2) lift.push_back(lift.back());
+  const Eigen::Vector4d rest = Eigen::Vector4d::Zero();
+  const CubicSpline4 lift_path = time_waypoints(lift, model.limits(), rest, rest, lift_timing);
+
+  global::TransferTask carry;
+  carry.q_start = lift.back();
+  carry.q_end = q_dump;
+  carry.payload_mass = plant.payload_mass();
+  carry.bound_bucket_angle = true;
+  carry.theta_min = std::min(e0(2), task.dump_tip(2));
+  carry.theta_max = M_PI;
+  const double a = std::max(cut.x_start(), region.x_min - 3.0), b = std::min(cut.x_end(), region.x_max + 3.0);
+  const HeightField surface = HeightField::resample(cut, a, b, 0.05);
+  Terrain ground;
+  ground.surface = surface;
+  ground.target = HeightField(surface.knots(), surface.heights().array() - 1.0, "retreat floor");
+  ground.x_min = a;
+  ground.x_max = b;
+  carry.ground.enabled = true;
+  carry.ground.terrain = ground;
+  carry.ground.swing_dig = task.swing_dig;
+  carry.ground.contact = global::GroundContact::start;
+  out.carry = global::plan_transfer(model, carry, backend, carry_options);
+  if (out.carry.success()) {
+    GlobalTrajectory::Curve::ControlPoints still;
+    still.colwise() = lift.front();
+    out.trajectory =
+        GlobalTrajectory(GlobalTrajectory::Curve(still, std::max(hold_time, 1e-3)), lift_path, out.carry.curve, 1e-6);
+  }
+  out.plan_time = std::chrono::duration<double>(Clock::now() - start).count();
+  return out;
+}
+
 }  // namespace detail
 
 EXCAPLAN_INLINE HeightField pass_transfer_ground(const HeightProfile& ground, const Terrain& pass, const Terrain& region) {
@@ -117,6 +191,8 @@ EXCAPLAN_INLINE global::GlobalPlannerOptions pass_planner_options(const Excavati
   global::GlobalPlannerOptions o = options.planner;
   if (!options.pass_planning) return o;
   o.dig.max_step = std::min(o.dig.max_step, options.dig_max_step);
+  o.dig.max_rake = std::min(o.dig.max_rake, options.dig_max_rake);
+  o.approach.clearance_contact_samples = std::max(o.approach.clearance_contact_samples, options.approach_contact_samples);
   o.timing.shape_preserving = o.timing.shape_preserving || options.shape_preserving_dig;
   if (!options.pass_dig_mu_strategy.empty()) {
     auto& strings = o.dig.solver.ipopt_string_options;
@@ -146,10 +222,18 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   global::GlobalTask task = first_task;
   const global::GlobalPlannerOptions planner_options = pass_planner_options(options);
   const global::GlobalPlanner planner(model, planner_options);
+  // Over a window the pass guard stopped: slower, and into the soil from rest.
+  global::GlobalPlannerOptions careful_options = planner_options;
+  careful_options.timing.speed_factor *= options.guard_speed_factor;
+  careful_options.join_velocity = global::JoinVelocity::zero;
+  const global::GlobalPlanner careful_planner(model, careful_options);
+  std::vector<PassWindow> guarded;  // windows of passes the guard stopped
+  const auto overlap = [](const PassWindow& a, const PassWindow& b) { return a.x_lo < b.x_hi && b.x_lo < a.x_hi; };
   std::unique_ptr<GlobalReference> reference;
+  std::unique_ptr<GlobalTrajectory> retreat_path;  // the pass guard's way out
   std::unique_ptr<ClosedLoop> loop;
   const int pass_limit = options.passes > 0 ? options.passes : options.max_auto_passes;
-  int small_passes = 0;
+  int small_passes = 0, last_small_pass = 0;
   std::vector<PassWindow> avoid;  // windows whose plans failed, set aside until a pass succeeds
   // Windows whose last pass removed less than stall_fraction of a bucket (the dig's local
   // optimum there is poor, or the soil is out of its reach): dig elsewhere first, until a pass
@@ -214,7 +298,11 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       r.dig_iterations += g.dig.iterations;
       r.transfer_iterations += g.approach.iterations + g.carry.iterations;
     };
-    r.plan = planner.plan(task, options.backend);
+    const auto plan_window = [&](const PassWindow& w) {
+      const bool careful = std::any_of(guarded.begin(), guarded.end(), [&](const PassWindow& g) { return overlap(g, w); });
+      return (careful ? careful_planner : planner).plan(task, options.backend);
+    };
+    r.plan = plan_window(r.window);
     account(r.plan);
     // The plan's volume against what its path cuts from the real ground.
     const auto volume_agrees = [&]() {
@@ -236,7 +324,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       PassWindow w;
       if (!plan_next_pass(plant.terrain(), result.goal, v_max / width, po, w, pass_terrain, set_aside(), cap)) return;
       use_window(pass_terrain);
-      global::GlobalPlan again = planner.plan(task, options.backend);
+      global::GlobalPlan again = plan_window(w);
       replanned(again, cause);
       if (succeeded(again) || !succeeded(r.plan)) {
         r.plan = std::move(again);
@@ -269,7 +357,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
                             cap))
           break;
         use_window(pass_terrain);
-        global::GlobalPlan again = planner.plan(task, options.backend);
+        global::GlobalPlan again = plan_window(w);
         replanned(again, ReplanCause::failed);
         r.window = w;
         r.plan = std::move(again);
@@ -297,8 +385,50 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     }
     reference = std::move(next_reference);
     const double ground_before = width * plant.terrain().integral(plant.terrain().x_start(), plant.terrain().x_end());
-    loop->run(t + p.plan.trajectory.duration() + options.settle_time, p.stats,
-              options.keep_log ? &result.log : nullptr);
+    std::vector<ClosedLoopSample>* log = options.keep_log ? &result.log : nullptr;
+    // The pass guard watches the tip while it cuts (plant.digging(): below the ground as it
+    // was before this dig).
+    const ClosedLoopStopTest guard = [&](const ClosedLoopProbe& probe) {
+      if (!plant.digging()) return false;
+      const Eigen::Vector3d e = model.tip_pose(probe.q_theta), e_ref = model.tip_pose(probe.q_theta_reference);
+      const double below = result.goal.height(e(0)) - e(1), below_ref = result.goal.height(e_ref(0)) - e_ref(1);
+      const bool inside = e(0) >= region.x_min && e(0) <= region.x_max;
+      if (below > (inside ? options.guard_depth : options.guard_outside_depth) && below - below_ref > options.guard_offset)
+        p.stop = PassStop::below_goal;
+      else if ((probe.tip - probe.tip_reference).norm() > options.guard_tracking_error)
+        p.stop = PassStop::off_reference;
+      else return false;
+      p.stop_time = probe.t;
+      return true;
+    };
+    const bool guard_on = std::isfinite(options.guard_depth) || std::isfinite(options.guard_outside_depth) ||
+                          std::isfinite(options.guard_tracking_error);
+    const bool stopped = loop->run(t + p.plan.trajectory.duration() + options.settle_time, p.stats, log,
+                                   guard_on ? guard : ClosedLoopStopTest{});
+    // A first stop over a window is not the window's fault yet: the careful plan tries again.
+    bool excused = false;
+    if (stopped) {
+      excused = std::none_of(guarded.begin(), guarded.end(), [&](const PassWindow& g) { return overlap(g, p.window); });
+      guarded.push_back(p.window);
+      detail::Retreat retreat = detail::plan_retreat(model, plant, planner, careful_options.timing, task, region,
+                                                     p.plan.q_dump, options.backend, options.guard_hold_time);
+      p.retreat = retreat.carry;
+      p.plan_time += retreat.plan_time;
+      p.transfer_time += retreat.plan_time;
+      p.transfer_iterations += retreat.carry.iterations;
+      if (retreat.carry.success()) {
+        retreat_path = std::make_unique<GlobalTrajectory>(std::move(retreat.trajectory));
+        reference = std::make_unique<GlobalReference>(*retreat_path, loop->time());
+        loop->set_reference(*reference);
+        loop->restart(loop->time());
+        loop->run(loop->time() + retreat_path->duration() + options.settle_time, p.stats, log);
+      } else {
+        result.status = ExcavationStatus::plan_failed;
+        result.message = "pass " + std::to_string(pass) + ": the lift out after the pass guard stopped it (" +
+                         to_string(p.stop) + "): " + nlp::to_string(p.retreat.status) + ": " + p.retreat.message;
+        done = true;
+      }
+    }
     result.log_pass.resize(result.log.size(), pass);
     result.stats.merge(p.stats);
     t = loop->time();
@@ -310,6 +440,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     p.gap = goal_gap(plant.terrain(), result.goal);
     p.remaining_volume = width * p.gap.remaining_area;
     if (on_pass) on_pass(p, pass);
+    if (done) break;  // the lift out failed: the bucket is still where the guard stopped it
     if (p.stats.plant_failures > 0) {
       result.status = ExcavationStatus::plant_failed;
       result.message = "the plant rejected a command in pass " + std::to_string(pass);
@@ -319,12 +450,15 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       result.status = ExcavationStatus::target_reached;
       done = true;
     } else if (p.removed_volume < options.stall_fraction * v_max) {
-      unproductive.push_back(p.window);
-      if (++small_passes >= 2) {
-        result.status = ExcavationStatus::stalled;
-        result.message = "passes " + std::to_string(pass - 1) + " and " + std::to_string(pass) + " each removed less than " +
-                         detail::format_number(options.stall_fraction) + " of a bucket";
-        done = true;
+      if (!excused) {
+        unproductive.push_back(p.window);
+        if (++small_passes >= 2) {
+          result.status = ExcavationStatus::stalled;
+          result.message = "passes " + std::to_string(last_small_pass) + " and " + std::to_string(pass) +
+                           " each removed less than " + detail::format_number(options.stall_fraction) + " of a bucket";
+          done = true;
+        }
+        last_small_pass = pass;
       }
     } else {
       small_passes = 0;
