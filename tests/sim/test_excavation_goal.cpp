@@ -352,3 +352,65 @@ TEST_CASE("excavation: a window whose plans fail gives way to others before plan
   CHECK(told.passes.front().window.layer_depth < 0.8 * options.pass.layer_depth);
   CHECK(told.passes.front().window.layer_depth >= options.layer_force.min_depth);
 }
+
+TEST_CASE("excavation: the pass guard stops a bucket pulled down through the goal and lifts it out",
+          "[excavation][multipass][guard]") {
+  const Model& m = default_model();
+  const global::GlobalTask task = shallow_trench_task();  // goal 0.3 m down over [7.6, 9.0]
+  // A soft layer from 0.15 to 0.42 m deep gives way under a bucket that presses down into it:
+  // 150 kN pull the tip down while it moves down there (more than the boom holds), none at
+  // rest, rising, or below the layer.
+  const auto soft = [&m](double, const Eigen::Vector4d& q, const Eigen::Vector4d& qdot) -> Eigen::Vector4d {
+    const Matrix34<double> J = tip_jacobian(m.geometry(), q);
+    const double z = tip_pose(m.geometry(), q)(1);
+    if (!(z < -0.15 && z > -0.42 && J.row(1).dot(qdot) < -0.02)) return Eigen::Vector4d::Zero();
+    return J.topRows<2>().transpose() * Eigen::Vector2d(0.0, -1.5e5);
+  };
+  // The cross-section dug below the goal, m².
+  const auto over_dug = [](const ExcavationResult& r) {
+    const HeightProfile& g = r.surfaces.back();
+    double area = 0.0;
+    for (double x = r.goal.x_min; x <= r.goal.x_max; x += 0.01) area += 0.01 * std::max(0.0, r.goal.height(x) - g.height(x));
+    return area;
+  };
+  ExcavationOptions options = deterministic(1);
+  options.keep_log = true;
+  options.plant.external.callback = soft;
+  const ExcavationResult guarded = simulate_excavation(m, task, options);
+  REQUIRE(guarded.passes.size() == 1);
+  const PassResult& p = guarded.passes.front();
+  INFO(to_string(guarded.status) << ": " << guarded.message << "; gap below " << p.gap.max_below << ", over-dug "
+                                 << over_dug(guarded) << " m2");
+  CHECK(p.stop == PassStop::below_goal);
+  CHECK(p.stop_time > p.start_time);
+  CHECK(p.stop_time < p.end_time);
+  CHECK(p.retreat.success());
+  CHECK(guarded.status != ExcavationStatus::plan_failed);
+  // Stopped at guard_depth (0.08) below the goal, the hold included: within the grade
+  // tolerance (measured 0.075 m).
+  CHECK(p.gap.max_below <= options.grade_tolerance);
+  CHECK(std::abs(guarded.volume_balance) < 1e-6);
+  REQUIRE(!guarded.log.empty());
+  CHECK(guarded.log.back().tip(2) > 1.0);  // out of the soil, at the dump pose
+
+  // Without the guard the reference drags the bucket through the layer all along the pass.
+  ExcavationOptions off = options;
+  off.guard_depth = off.guard_outside_depth = std::numeric_limits<double>::infinity();
+  const ExcavationResult unguarded = simulate_excavation(m, task, off);
+  REQUIRE(unguarded.passes.size() == 1);
+  INFO("unguarded: over-dug " << over_dug(unguarded) << " m2");
+  CHECK(unguarded.passes.front().stop == PassStop::none);
+  CHECK(over_dug(guarded) < 0.5 * over_dug(unguarded));  // measured 0.002 against 0.030 m²
+
+  // The next pass over that window plans carefully: into the soil from rest.
+  options.passes = 2;
+  options.keep_log = false;
+  const ExcavationResult again = simulate_excavation(m, task, options);
+  REQUIRE(again.passes.size() == 2);
+  CHECK(again.passes[0].stop == PassStop::below_goal);
+  CHECK(again.passes[0].plan.join_velocity_dig_start.norm() > 1e-3);
+  CHECK(again.passes[1].plan.join_velocity_dig_start.norm() == 0.0);
+
+  options.guard_offset = -1.0;
+  CHECK_THROWS_WITH(simulate_excavation(m, task, options), Catch::Contains("guard"));
+}
