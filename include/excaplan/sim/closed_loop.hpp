@@ -71,13 +71,13 @@ struct ClosedLoopSample {
   bool saturated = false;
 };
 
-/// @brief What the stop test of ClosedLoop::run() sees after each plant step (at the step's
-///        start, as the log).
+/// @brief What the stop test of ClosedLoop::run() sees after each plant step: what a supervisor
+///        on the machine would, the measurement at the step's start and the global reference.
 struct ClosedLoopProbe {
   double t = 0.0;
-  Eigen::Vector4d q_theta = Eigen::Vector4d::Zero();            ///< true joint angles
+  Eigen::Vector4d q_theta = Eigen::Vector4d::Zero();            ///< measured joint angles
   Eigen::Vector4d q_theta_reference = Eigen::Vector4d::Zero();  ///< the global reference's
-  Eigen::Vector3d tip = Eigen::Vector3d::Zero();                ///< true tip in F_B (x, y, z)
+  Eigen::Vector3d tip = Eigen::Vector3d::Zero();                ///< measured tip in F_B (x, y, z)
   Eigen::Vector3d tip_reference = Eigen::Vector3d::Zero();      ///< its global reference
 };
 

@@ -228,9 +228,9 @@ EXCAPLAN_INLINE bool ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
     if (stop) {
       ClosedLoopProbe probe;
       probe.t = t_;
-      probe.q_theta = x_true.head<4>();
+      probe.q_theta = measured.head<4>();
       probe.q_theta_reference = q_global;
-      probe.tip = tip;
+      probe.tip = tip_position_base(model_->geometry(), probe.q_theta);
       probe.tip_reference = tip_global;
       stopped = stop(probe);
     }

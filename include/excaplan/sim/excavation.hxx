@@ -127,7 +127,7 @@ EXCAPLAN_INLINE Retreat plan_retreat(const Model& model, const Plant& plant, con
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
   Retreat out;
-  const Eigen::Vector4d q0 = plant.q_theta();
+  const Eigen::Vector4d q0 = plant.measured_state().head<4>();
   const Eigen::Vector3d e0 = model.tip_pose(q0);
   const HeightProfile& cut = plant.cut_surface();
   const global::TransferOptions& carry_options = planner.options().carry;
@@ -136,8 +136,9 @@ EXCAPLAN_INLINE Retreat plan_retreat(const Model& model, const Plant& plant, con
   for (int k = -8; k <= 8; ++k) top = std::max(top, cut.height(e0(0) + reach * k / 8.0));
   top += carry_options.clearance_margin + 0.1;
   std::vector<Eigen::Vector4d> lift{model.cylinder_lengths(q0)};
-  for (double z = e0(1) + 0.05; lift.back()(0) == q0(0); z += 0.05) {
-    const InverseKinematicsResult ik = model.inverse_kinematics(Eigen::Vector3d(e0(0), std::min(z, top), e0(2)), q0(0));
+  for (int k = 1; k <= 400; ++k) {  // 5 cm apart
+    const double z = std::min(e0(1) + 0.05 * k, top);
+    const InverseKinematicsResult ik = model.inverse_kinematics(Eigen::Vector3d(e0(0), z, e0(2)), q0(0));
     if (!ik.ok()) break;  // as high as this bucket angle reaches
     lift.push_back(ik.q_L);
     if (z >= top) break;
@@ -386,11 +387,11 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     reference = std::move(next_reference);
     const double ground_before = width * plant.terrain().integral(plant.terrain().x_start(), plant.terrain().x_end());
     std::vector<ClosedLoopSample>* log = options.keep_log ? &result.log : nullptr;
-    // The pass guard watches the tip while it cuts (plant.digging(): below the ground as it
-    // was before this dig).
+    // The pass guard watches the measured tip while it cuts: below the ground as it was before
+    // this dig (a site's survey, not the plant's truth).
     const ClosedLoopStopTest guard = [&](const ClosedLoopProbe& probe) {
-      if (!plant.digging()) return false;
       const Eigen::Vector3d e = model.tip_pose(probe.q_theta), e_ref = model.tip_pose(probe.q_theta_reference);
+      if (!(e(1) < plant.terrain().height(e(0)))) return false;
       const double below = result.goal.height(e(0)) - e(1), below_ref = result.goal.height(e_ref(0)) - e_ref(1);
       const bool inside = e(0) >= region.x_min && e(0) <= region.x_max;
       if (below > (inside ? options.guard_depth : options.guard_outside_depth) && below - below_ref > options.guard_offset)
