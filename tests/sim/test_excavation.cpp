@@ -328,3 +328,38 @@ TEST_CASE("excavation: scenario files with a bad key or value fail with a messag
   const std::string nan_literal = write("excavation_nan_literal_scenario.json", text);
   CHECK_THAT(error_of(nan_literal), Contains(nan_literal) && Contains("not valid JSON"));
 }
+
+TEST_CASE("closed loop: a stop test ends run() after the step it first returns true", "[excavation][guard]") {
+  const Model& model = test::default_model();
+  const Eigen::Vector4d q0(0.0, -0.6, 1.9, -0.4);
+  PlantOptions po;
+  po.soil = false;
+  Plant plant(model, po, q0);
+  local::ReferencePoint hold;
+  hold.q = model.cylinder_lengths(q0);
+  const auto reference = local::make_function_reference([hold](double) noexcept { return hold; });
+  ClosedLoop loop(model, plant, reference);
+  ClosedLoopStats stats;
+  std::vector<ClosedLoopSample> log;
+  int calls = 0;
+  double worst_probe_error = 0.0;
+  const bool stopped = loop.run(1.0, stats, &log, [&](const ClosedLoopProbe& probe) {
+    // The probe is the step's start: the logged (noise-free, so also measured) state and the
+    // reference's angles.
+    worst_probe_error = std::max(worst_probe_error, (probe.q_theta - log.back().q_theta).cwiseAbs().maxCoeff());
+    worst_probe_error = std::max(worst_probe_error, (probe.tip - log.back().tip).norm());
+    worst_probe_error =
+        std::max(worst_probe_error, (probe.q_theta_reference - model.joint_angles(hold.q)).cwiseAbs().maxCoeff());
+    ++calls;
+    return probe.t >= 0.25 - 1e-9;
+  });
+  CHECK(stopped);
+  CHECK(calls == 251);  // t = 0, 0.001, …, 0.25
+  CHECK(stats.plant_steps == 251);
+  CHECK(log.size() == 251u);
+  CHECK(loop.time() == Approx(0.251).margin(1e-9));
+  CHECK(worst_probe_error < 1e-12);
+  // Without a test it runs to its end, and says so.
+  CHECK_FALSE(loop.run(0.5, stats, &log));
+  CHECK(loop.time() == Approx(0.5).margin(1e-9));
+}
