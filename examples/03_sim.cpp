@@ -151,6 +151,7 @@ int main(int argc, char** argv) {
   options.loop.log_every = log_every;
   options.loop.use_observer = observer;
   options.pass_planning = !whole_region;
+  if (scenario.max_wall_slope) options.goal.max_wall_slope = *scenario.max_wall_slope;
   if (deterministic) {
     options.loop.local.max_time = 0.0;
     const double no_limit = std::numeric_limits<double>::infinity();

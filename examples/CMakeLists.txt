@@ -69,6 +69,16 @@ if(EXCAPLAN_BUILD_TESTS)
             $<TARGET_FILE:excaplan_sim> --scenario ${PROJECT_SOURCE_DIR}/tests/data/small_trench.json
             --passes auto --log-every 50 --deterministic --out ${_auto_out})
   set_tests_properties(examples/sim_small_trench_auto PROPERTIES LABELS examples)
+  # A scenario's terrain.max_wall_slope_deg reaches the goal (summary.json says it).
+  set(_loose_out ${PROJECT_BINARY_DIR}/examples_out/sim_small_trench_loose)
+  add_test(NAME examples/sim_small_trench_loose_walls
+    COMMAND ${CMAKE_COMMAND} -DOUT=${_loose_out} "-DFILES=summary.json"
+            -DMATCH_FILE=summary.json
+            "-DMATCH=\"max_wall_slope_deg\": 3[45]\\.[0-9];\"status\": \"(max_passes|target_reached)\""
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/run_and_check.cmake --
+            $<TARGET_FILE:excaplan_sim> --scenario ${PROJECT_SOURCE_DIR}/tests/data/small_trench_loose.json
+            --passes 1 --log-every 50 --deterministic --out ${_loose_out})
+  set_tests_properties(examples/sim_small_trench_loose_walls PROPERTIES LABELS examples)
   foreach(bad 0 -1 two)
     add_test(NAME examples/sim_bad_passes_${bad}
       COMMAND ${CMAKE_COMMAND} -DEXIT=2 "-DMATCH=--passes takes a positive integer or auto"

@@ -182,6 +182,21 @@ TEST_CASE("scenario: sizes and steps are bounded, with a one-line message naming
   CHECK(error_of([](Json& j) { j["sim"]["dt_plant"] = io::kMaxDtPlant; }) == "");
 }
 
+TEST_CASE("scenario: the goal's steepest wall, for loose soil", "[scenario]") {
+  using Catch::Contains;
+  CHECK_FALSE(io::scenario_from_json(shallow_json(), "shallow.json").max_wall_slope);
+  Json j = shallow_json();
+  j["terrain"]["max_wall_slope_deg"] = 35.0;
+  const io::Scenario sc = io::scenario_from_json(j, "loose.json");
+  REQUIRE(sc.max_wall_slope);
+  CHECK(*sc.max_wall_slope == Approx(35.0 * M_PI / 180.0).epsilon(1e-15));
+  for (double bad : {0.0, 90.0, -10.0})
+    CHECK_THAT(error_of([bad](Json& e) { e["terrain"]["max_wall_slope_deg"] = bad; }),
+               Contains("key 'terrain.max_wall_slope_deg'") && Contains("outside [1, 89] deg"));
+  CHECK_THAT(error_of([](Json& e) { e["terrain"]["max_wall_slope_deg"] = "steep"; }),
+             Contains("terrain.max_wall_slope_deg"));
+}
+
 TEST_CASE("scenario: terrain errors name the polynomial", "[scenario][errors]") {
   using Catch::Contains;
   CHECK_THAT(error_of([](Json& j) { j["terrain"]["target"] = {0.5}; }),

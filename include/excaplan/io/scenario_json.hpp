@@ -13,7 +13,8 @@
 ///   "terrain": { "surface": [a0, a1, …],    z_surf(x) coefficients, lowest degree first,
 ///                                           or sampled points (see below)
 ///                "target":  [a0, …],        z_target(x), the same forms
-///                "x_min": 4.5, "x_max": 9.5 },
+///                "x_min": 4.5, "x_max": 9.5,
+///                "max_wall_slope_deg": 35 },   optional: the goal's steepest wall (75 by default)
 ///   "swing_dig": 0.0,                       ψ while digging, rad
 ///   "start_q_theta": [ψ, θ_B, θ_A, θ_K],    start at rest, rad
 ///   "dump": { "swing": 1.5708, "tip": [x, z, θ] },
@@ -50,6 +51,7 @@
 #include "excaplan/model/machine_parameters.hpp"
 #include "excaplan/sim/plant_parameters.hpp"
 
+#include <optional>
 #include <string>
 
 namespace excaplan::io {
@@ -80,6 +82,9 @@ struct Scenario {
   /// plant's (PlantOptions::parameters), which the Model does not hold.
   PlantParameters plant_parameters;
   global::GlobalTask task;     ///< terrain, dig swing, start, dump
+  /// "terrain.max_wall_slope_deg": the steepest wall the goal may have, as
+  /// ExcavationGoalOptions::max_wall_slope, rad (unset: its default, 75°; loose soil needs about 35°).
+  std::optional<double> max_wall_slope;
   int passes = 1;
   SimSettings sim;
 };

@@ -243,7 +243,9 @@ EXCAPLAN_INLINE Scenario scenario_from_json_impl(const Json& j, const std::strin
   }
 
   const JsonReader t = top.object("terrain");
-  t.only({"surface", "target", "x_min", "x_max"});
+  t.only({"surface", "target", "x_min", "x_max", "max_wall_slope_deg"});
+  if (t.has("max_wall_slope_deg"))
+    sc.max_wall_slope = bounded_number(t, "max_wall_slope_deg", 1.0, 89.0, "deg") * M_PI / 180.0;
   // Within 100 m of the machine, and at least kMinRegionLength long: a shorter region holds
   // no dig (1 cm failed in the planner's NLP, with no word of the cause).
   const double x_min = bounded_number(t, "x_min", -kMaxTerrainX, kMaxTerrainX, "m");
