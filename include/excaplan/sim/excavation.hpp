@@ -90,18 +90,13 @@ struct ExcavationOptions {
   /// The soil the pass planner assumes, as a site survey would give it; unset: the plant's own
   /// (plant.parameters.soil), which is exact knowledge of the simulated truth.
   std::optional<Soil> planning_soil;
-  /// The pass guard: a pass stops, holds still for guard_hold_time and lifts the bucket out to
-  /// the dump pose when, with the tip cutting, it is more than guard_depth below the goal and
-  /// more than guard_offset deeper below it than its reference (a bucket pushed off a steep
-  /// wall cuts it several times as deep; a plan that dips below the goal is not the tracking's
-  /// fault, and stopping would not mend it), or more than guard_tracking_error off its
-  /// reference (off by default: a tip that lags along its path, behind a reference faster than
-  /// the pumps, catches up once the reference ends), m. Beyond the dig
-  /// region, where the goal is the ground itself, guard_outside_depth replaces guard_depth: a
-  /// dive down a wall of the region pushes the tip a few cm into it, which cuts its top by
-  /// ~10 cm. guard_depth leaves the stop room within grade_tolerance. Left to run, the
-  /// reference drags the bucket down through the goal (docs/excavation.md, The pass guard).
-  /// Infinity: off. The lift out runs at the careful speed (guard_speed_factor).
+  /// The pass guard (docs/excavation.md, The pass guard), m: a pass stops, holds still for
+  /// guard_hold_time, lifts the bucket out at the careful speed and dumps when the cutting tip
+  /// is more than guard_depth below the goal (guard_outside_depth beyond the region, where the
+  /// goal is the ground) and more than guard_offset deeper below it than its reference (a plan
+  /// that dips below the goal is not the tracking's fault); or, where finite, more than
+  /// guard_tracking_error off its reference. guard_depth leaves the stop room within
+  /// grade_tolerance. Infinity: off.
   double guard_depth = 0.08;
   double guard_outside_depth = 0.15;
   double guard_offset = 0.04;
