@@ -160,14 +160,7 @@ EXCAPLAN_INLINE void GlobalPlanner::finish(const GlobalTask& task, nlp::Backend 
                                   options_.timing);
 
   // The transfers' ground: the task's wider one where it has one (its target is unused).
-  Terrain ground = task.terrain;
-  if (task.ground) {
-    const Eigen::VectorXd& x = task.ground->knots();
-    ground.surface = *task.ground;
-    ground.target = HeightField(x, task.ground->heights().array() - 1.0, "transfer floor");
-    ground.x_min = x(0);
-    ground.x_max = x(x.size() - 1);
-  }
+  const Terrain ground = task.ground ? ground_terrain(*task.ground) : task.terrain;
   TransferTask approach;
   approach.q_start = out.q_start;
   approach.q_end = wp.front();

@@ -49,6 +49,10 @@ struct GroundClearance {
   Eigen::Matrix4d hessian = Eigen::Matrix4d::Zero();      ///< ∂²h/∂q_L²
 };
 
+/// @brief A TransferGround's terrain from a ground profile: the profile as the surface over its
+///        own knots (the target, unused by a transfer, 1 m below it).
+Terrain ground_terrain(const HeightField& surface);
+
 /// @brief The ground of a transfer (see the file comment). Off unless `enabled`.
 struct TransferGround {
   bool enabled = false;

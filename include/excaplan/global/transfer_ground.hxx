@@ -13,6 +13,16 @@
 
 namespace excaplan::global {
 
+EXCAPLAN_INLINE Terrain ground_terrain(const HeightField& surface) {
+  const Eigen::VectorXd& x = surface.knots();
+  Terrain t;
+  t.surface = surface;
+  t.target = HeightField(x, surface.heights().array() - 1.0, "transfer floor");
+  t.x_min = x(0);
+  t.x_max = x(x.size() - 1);
+  return t;
+}
+
 EXCAPLAN_INLINE TransferGround::Height TransferGround::height(double psi, double x) const noexcept {
   Height out;
   const bool inside = x > terrain.x_min && x < terrain.x_max;

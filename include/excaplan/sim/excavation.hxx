@@ -155,14 +155,8 @@ EXCAPLAN_INLINE Retreat plan_retreat(const Model& model, const Plant& plant, con
   carry.theta_min = std::min(e0(2), task.dump_tip(2));
   carry.theta_max = M_PI;
   const double a = std::max(cut.x_start(), region.x_min - 3.0), b = std::min(cut.x_end(), region.x_max + 3.0);
-  const HeightField surface = HeightField::resample(cut, a, b, 0.05);
-  Terrain ground;
-  ground.surface = surface;
-  ground.target = HeightField(surface.knots(), surface.heights().array() - 1.0, "retreat floor");
-  ground.x_min = a;
-  ground.x_max = b;
   carry.ground.enabled = true;
-  carry.ground.terrain = ground;
+  carry.ground.terrain = global::ground_terrain(HeightField::resample(cut, a, b, 0.05));
   carry.ground.swing_dig = task.swing_dig;
   carry.ground.contact = global::GroundContact::start;
   out.carry = global::plan_transfer(model, carry, backend, carry_options);
@@ -229,7 +223,9 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
   careful_options.join_velocity = global::JoinVelocity::zero;
   const global::GlobalPlanner careful_planner(model, careful_options);
   std::vector<PassWindow> guarded;  // windows of passes the guard stopped
-  const auto overlap = [](const PassWindow& a, const PassWindow& b) { return a.x_lo < b.x_hi && b.x_lo < a.x_hi; };
+  const auto was_guarded = [&guarded](const PassWindow& w) {
+    return std::any_of(guarded.begin(), guarded.end(), [&](const PassWindow& g) { return w.x_lo < g.x_hi && g.x_lo < w.x_hi; });
+  };
   std::unique_ptr<GlobalReference> reference;
   std::unique_ptr<GlobalTrajectory> retreat_path;  // the pass guard's way out
   std::unique_ptr<ClosedLoop> loop;
@@ -300,8 +296,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       r.transfer_iterations += g.approach.iterations + g.carry.iterations;
     };
     const auto plan_window = [&](const PassWindow& w) {
-      const bool careful = std::any_of(guarded.begin(), guarded.end(), [&](const PassWindow& g) { return overlap(g, w); });
-      return (careful ? careful_planner : planner).plan(task, options.backend);
+      return (was_guarded(w) ? careful_planner : planner).plan(task, options.backend);
     };
     r.plan = plan_window(r.window);
     account(r.plan);
@@ -409,7 +404,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
     // A first stop over a window is not the window's fault yet: the careful plan tries again.
     bool excused = false;
     if (stopped) {
-      excused = std::none_of(guarded.begin(), guarded.end(), [&](const PassWindow& g) { return overlap(g, p.window); });
+      excused = !was_guarded(p.window);
       guarded.push_back(p.window);
       detail::Retreat retreat = detail::plan_retreat(model, plant, planner, careful_options.timing, task, region,
                                                      p.plan.q_dump, options.backend, options.guard_hold_time);
