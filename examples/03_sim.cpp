@@ -257,6 +257,7 @@ int main(int argc, char** argv) {
                         {"remaining_m3", p.remaining_volume},
                         {"planned_m3", p.planned_volume},
                         {"predicted_m3", p.predicted_volume},
+                        {"force_usage", p.force_usage},
                         {"window_m", {p.window.x_lo, p.window.x_hi}},
                         {"layer_depth_m", p.window.layer_depth},
                         {"grading", p.window.grading},

@@ -51,6 +51,7 @@ if passes and 'dig_time_s' in passes[0]:
           f" max {max(p['dig_iterations'] for p in passes)}), transfers {median('transfer_time_s'):.2f} s"
           f" ({median('transfer_iterations')} iterations); re-plans {sum(p['replans'] for p in passes)}"
           f" (volume check {sum(1 for p in passes if p.get('replan_cause') == 'volume')},"
-          f" failed plan {sum(1 for p in passes if p.get('replan_cause') == 'failed')} passes)")
+          f" failed plan {sum(1 for p in passes if p.get('replan_cause') == 'failed')},"
+          f" force {sum(1 for p in passes if p.get('replan_cause') == 'force')} passes)")
 PY
 done

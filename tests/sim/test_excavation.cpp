@@ -15,6 +15,7 @@
 #include <excaplan/io/scenario_json.hpp>
 #include <excaplan/sim/closed_loop.hpp>
 #include <excaplan/sim/excavation.hpp>
+#include <excaplan/sim/scenario_generator.hpp>
 #include <excaplan/local/global_reference.hpp>
 
 #include <catch2/catch.hpp>
@@ -362,4 +363,33 @@ TEST_CASE("closed loop: a stop test ends run() after the step it first returns t
   // Without a test it runs to its end, and says so.
   CHECK_FALSE(loop.run(0.5, stats, &log));
   CHECK(loop.time() == Approx(0.5).margin(1e-9));
+}
+
+TEST_CASE("excavation: a dig the soil would stall re-plans on a thinner layer and holds every limit",
+          "[excavation][layer]") {
+  // The sweep's scenario 105 of seed 1: loam, a target 3.2 m deep at the far edge of the reach.
+  // The layer cap, at its one rake, lets the pass dig 0.6 m deep; as the bucket curls there the
+  // soil pushes it down harder than the boom can hold, and the local plans find no input within
+  // the limits.
+  const ScenarioGenerator generator(1);
+  const GeneratedScenario g = generator.generate(105);
+  REQUIRE(g.soil_class == "loam");
+  const Model model(g.machine);
+  ExcavationOptions o = test::deterministic_excavation(1);
+  o.plant.parameters = g.plant_parameters;
+  const ExcavationResult checked = simulate_excavation(model, g.task, o);
+  REQUIRE(checked.passes.size() == 1);
+  const PassResult& p = checked.passes.front();
+  CHECK(p.replan_cause == ReplanCause::force);
+  CHECK(p.force_usage <= o.force_check_fraction);
+  CHECK(p.stop == PassStop::none);
+  CHECK(checked.status == ExcavationStatus::max_passes);  // no limit beyond 1e-3
+  CHECK(p.removed_volume > 0.9 * model.parameters().bucket_capacity.volume_max);
+
+  o.force_replans = 0;
+  const ExcavationResult unchecked = simulate_excavation(model, g.task, o);
+  REQUIRE(unchecked.passes.size() == 1);
+  CHECK(unchecked.passes.front().force_usage > o.force_check_fraction);
+  CHECK(unchecked.passes.front().window.layer_depth > p.window.layer_depth);
+  CHECK(unchecked.status == ExcavationStatus::limits_exceeded);
 }

@@ -7,7 +7,9 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
 using namespace excaplan;
 using excaplan::test::default_model;
@@ -103,4 +105,38 @@ TEST_CASE("layer depth: the deepest layer the cylinders hold with a margin", "[e
   o.force_fraction = 1.5;
   CHECK_THROWS_WITH(force_limited_layer_depth(m, hard, ground, 5.0, 9.0, 0.6, o), Catch::Contains("force_fraction"));
   CHECK_THROWS_WITH(force_limited_layer_depth(m, hard, ground, 9.0, 5.0, 0.6, {}), Catch::Contains("x_max"));
+}
+
+TEST_CASE("dig force usage: each waypoint's static usage with the soil its path has cut so far", "[excavation][layer]") {
+  const Model& m = default_model();
+  const SoilModel soil(Soil{}, m.parameters());
+  const HeightProfile ground = level_ground();
+  // Into the ground, along a 0.3 m floor and out, the vertices on the 5 cm grid: a triangle, a
+  // rectangle and a triangle of soil.
+  const double depth = 0.3, w = m.geometry().bucket_width;
+  const double xs[4] = {8.0, 7.6, 7.0, 6.6}, zs[4] = {0.0, -depth, -depth, 0.0};
+  std::vector<Eigen::Vector3d> L, tip;
+  std::vector<Eigen::Vector4d> q(4);
+  for (int k = 0; k < 4; ++k) {
+    REQUIRE(digging_pose(m, soil, xs[k], zs[k], 0.6, q[size_t(k)]));
+    L.push_back(m.cylinder_lengths(q[size_t(k)]).tail<3>());
+    tip.push_back(m.tip_pose(q[size_t(k)]));
+  }
+  // The profile interpolates linearly between a lowered node and the next, untouched one: the
+  // half cell ahead of the tip counts as cut (as the plant's ledger counts it).
+  const double ahead = 0.5 * 0.05 * depth;
+  const double payload_1 = w * (0.5 * depth * 0.4 + ahead), payload_2 = payload_1 + w * depth * 0.6;
+  // Only the two waypoints below the ground load the cylinders (the ends are on it).
+  const double expected = std::max(static_force_usage(m, soil, q[1], depth, payload_1),
+                                   static_force_usage(m, soil, q[2], depth, payload_2));
+  CHECK(dig_force_usage(m, soil, ground, L, tip) == Approx(expected).epsilon(1e-6));
+  CHECK(expected > 0.0);
+
+  // A stiffer soil needs more; a path in the air, an empty or a mismatched one, nothing.
+  Soil clay;
+  clay.cohesion = 4.0 * Soil{}.cohesion;
+  CHECK(dig_force_usage(m, SoilModel(clay, m.parameters()), ground, L, tip) > expected);
+  CHECK(dig_force_usage(m, soil, level_ground(-1.0), L, tip) == 0.0);
+  CHECK(dig_force_usage(m, soil, ground, {}, {}) == 0.0);
+  CHECK(dig_force_usage(m, soil, ground, L, {tip[0]}) == 0.0);
 }

@@ -87,6 +87,14 @@ struct ExcavationOptions {
   /// lets the cylinders hold at a digging pose (sim/layer_depth.hpp).
   bool force_limited_layers = true;
   LayerDepthOptions layer_force{};
+  /// With force-limited layers, a pass whose planned dig needs more than force_check_fraction
+  /// of a cylinder's force at one of its waypoints (dig_force_usage, the planning soil)
+  /// re-plans on a layer thinned by layer_force.force_fraction / usage, up to force_replans
+  /// times. The layer cap assumes one rake; the dig curls the bucket, and at a low rake the
+  /// soil pushes it down harder than the boom can hold. 1: the static forces alone exceed a
+  /// limit, which the closed loop cannot hold either (docs/excavation.md, The next pass).
+  int force_replans = 2;
+  double force_check_fraction = 1.0;
   /// The soil the pass planner assumes, as a site survey would give it; unset: the plant's own
   /// (plant.parameters.soil), which is exact knowledge of the simulated truth.
   std::optional<Soil> planning_soil;
@@ -114,15 +122,17 @@ struct ExcavationOptions {
 };
 
 /// @brief Why a pass re-planned: its first plan's volume disagreed with what its path cuts
-///        from the ground (by more than ExcavationOptions::volume_check), or that plan failed.
-enum class ReplanCause { none, volume, failed };
+///        from the ground (by more than ExcavationOptions::volume_check), that plan failed, or
+///        its dig needed more force than the layer cap allows (ExcavationOptions::force_replans).
+enum class ReplanCause { none, volume, failed, force };
 
-/// @brief "none", "volume" or "failed".
+/// @brief "none", "volume", "failed" or "force".
 inline const char* to_string(ReplanCause cause) noexcept {
   switch (cause) {
     case ReplanCause::none: return "none";
     case ReplanCause::volume: return "volume";
     case ReplanCause::failed: return "failed";
+    case ReplanCause::force: return "force";
   }
   return "unknown";
 }
@@ -156,6 +166,8 @@ struct PassResult {
   /// The plan's swept volume, and what its tip path cuts from the real ground (capped at the
   /// bucket's capacity), m³.
   double planned_volume = 0.0, predicted_volume = 0.0;
+  /// dig_force_usage() of the kept plan with the planning soil (0 when not checked).
+  double force_usage = 0.0;
   double volume = 0.0;          ///< soil in the bucket at the end of the pass (dumped), m³
   double removed_volume = 0.0;  ///< the ground's loss of volume in this pass, m³
   double remaining_volume = 0.0;  ///< soil left above the goal after it, m³

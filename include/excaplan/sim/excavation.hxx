@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -48,6 +49,9 @@ EXCAPLAN_INLINE void ExcavationOptions::check() const {
     detail::raise("ExcavationOptions: guard_speed_factor must lie in (0, 1]");
   if (window_retries < 0 || window_retries > 100)
     detail::raise("ExcavationOptions: window_retries must lie in [0, 100]");
+  if (force_replans < 0 || force_replans > 10) detail::raise("ExcavationOptions: force_replans must lie in [0, 10]");
+  if (!(force_check_fraction > 0.0))
+    detail::raise("ExcavationOptions: force_check_fraction must be positive (infinity: no check)");
   if (!(positive(terrain_spacing) && terrain_spacing >= 1e-3))
     detail::raise("ExcavationOptions: terrain_spacing must be at least 1 mm");
   if (!(dig_max_step > 0.0)) detail::raise("ExcavationOptions: dig_max_step must be positive (infinity: unbounded)");
@@ -357,6 +361,24 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
         replanned(again, ReplanCause::failed);
         r.window = w;
         r.plan = std::move(again);
+      }
+    }
+    // The kept dig against the site's soil at its own waypoints: where the cap's single rake
+    // was optimistic, a thinner layer (the usage grows about as the depth).
+    const auto force_usage = [&]() {
+      return dig_force_usage(model, site_soil, plant.terrain(), r.plan.dig.L, r.plan.dig.tip);
+    };
+    if (depth_cap && succeeded(r.plan)) {
+      r.force_usage = force_usage();
+      for (int k = 0; k < options.force_replans && r.force_usage > options.force_check_fraction; ++k) {
+        const double f = std::max(0.5, options.layer_force.force_fraction / r.force_usage);
+        const Eigen::VectorXd thinner =
+            (f * depth_cap->heights().cwiseMin(options.pass.layer_depth)).cwiseMax(options.layer_force.min_depth);
+        depth_cap = HeightProfile(depth_cap->x_start(), depth_cap->spacing(), thinner);
+        cap = &*depth_cap;
+        replan(options.pass, ReplanCause::force);
+        if (!succeeded(r.plan)) break;
+        r.force_usage = force_usage();
       }
     }
     if (succeeded(r.plan)) volume_agrees();

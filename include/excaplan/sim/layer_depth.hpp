@@ -9,6 +9,8 @@
 #include "excaplan/env/soil.hpp"
 #include "excaplan/model/model.hpp"
 
+#include <vector>
+
 namespace excaplan {
 
 /// @brief Settings of force_limited_layer_depth().
@@ -32,6 +34,13 @@ struct LayerDepthOptions {
 ///        resistance to a cut `depth` deep: max_j u_j / u_max_j (u_j ≥ 0) or u_j / u_min_j.
 double static_force_usage(const Model& model, const SoilModel& soil, const Eigen::Vector4d& q_theta, double depth,
                           double payload_volume);
+
+/// @brief The largest static_force_usage() along a planned dig: at each waypoint (cylinder
+///        lengths `L` [L_B, L_A, L_K], tip pose `tip` [x, z, θ]) below `ground`, its depth, its
+///        own rake and the soil its path has cut from `ground` so far (at most V_max) in the
+///        bucket. 0 for an empty or mismatched path.
+double dig_force_usage(const Model& model, const SoilModel& soil, const HeightProfile& ground,
+                       const std::vector<Eigen::Vector3d>& L, const std::vector<Eigen::Vector3d>& tip);
 
 /// @brief The layer depth cap over [x_min, x_max] on `ground`: at each grid point the largest
 ///        depth in [min_depth, max_depth] for which a digging pose (the tip at the layer's floor,

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <limits>
 
 namespace excaplan {
@@ -37,6 +38,27 @@ EXCAPLAN_INLINE double static_force_usage(const Model& model, const SoilModel& s
   for (int j = 1; j < 4; ++j)
     usage = std::max(usage, u(j) >= 0.0 ? u(j) / limits.force_max(j) : u(j) / limits.force_min(j));
   return usage;
+}
+
+EXCAPLAN_INLINE double dig_force_usage(const Model& model, const SoilModel& soil, const HeightProfile& ground,
+                                       const std::vector<Eigen::Vector3d>& L, const std::vector<Eigen::Vector3d>& tip) {
+  if (L.empty() || L.size() != tip.size()) return 0.0;
+  const double v_max = model.parameters().bucket_capacity.volume_max, width = model.geometry().bucket_width;
+  HeightProfile cut = ground;
+  double payload = 0.0, worst = 0.0;
+  for (std::size_t k = 0; k < L.size(); ++k) {
+    if (k > 0) {
+      Eigen::Matrix2d segment;
+      segment << tip[k - 1](0), tip[k](0), tip[k - 1](1), tip[k](1);  // columns: the two points
+      payload = std::min(v_max, payload + width * cut.cut(segment));
+    }
+    const double depth = ground.height(tip[k](0)) - tip[k](1);
+    if (!(depth > 0.0)) continue;
+    Eigen::Vector4d q = model.joint_angles(Eigen::Vector4d(0.0, L[k](0), L[k](1), L[k](2)));
+    q(0) = 0.0;  // the swing does not load the pitch cylinders at rest
+    worst = std::max(worst, static_force_usage(model, soil, q, depth, payload));
+  }
+  return worst;
 }
 
 EXCAPLAN_INLINE HeightProfile force_limited_layer_depth(const Model& model, const SoilModel& soil,
