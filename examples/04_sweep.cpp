@@ -64,6 +64,7 @@ using Clock = std::chrono::steady_clock;
 
 constexpr double kTolerance = ClosedLoop::kLimitTolerance;
 constexpr double kChatterWindow = 0.1;  // s: five MPC periods
+constexpr double kSmallVolume = 0.127;  // m³: a tenth of the shipped bucket, what `stalled` calls small
 const char* const kFamilies[4] = {"force", "power", "stroke", "flow"};
 const char* const kJointNames[4] = {"swing", "boom", "arm", "bucket"};
 
@@ -78,7 +79,7 @@ std::vector<std::string> parameter_columns() {
 
 /// What a worker measures.
 std::vector<std::string> result_columns() {
-  std::vector<std::string> c = {"status", "reason", "message", "plan_status", "plan_time_s", "volume_m3"};
+  std::vector<std::string> c = {"status", "reason", "message", "plan_status", "plan_time_s", "volume_m3", "guard_stops"};
   for (const char* kind : {"solver", "plan", "applied"})
     for (const char* f : kFamilies) c.push_back(std::string(kind) + "_" + f);
   for (const char* n : {"tip_rms_m", "mpc_calls", "mpc_median_ms", "mpc_p99_ms", "mpc_max_ms", "converged_fraction",
@@ -291,6 +292,8 @@ int run_worker(const std::string& scenario_path, const std::string& result_path,
       r["plan_time_s"] = number(run.passes.front().plan.plan_time);
     }
     r["volume_m3"] = number(run.total_volume());
+    r["guard_stops"] = std::to_string(std::count_if(run.passes.begin(), run.passes.end(),
+                                                    [](const PassResult& p) { return p.stop != PassStop::none; }));
     const std::pair<const char*, const local::FamilyViolation*> kinds[3] = {
         {"solver", &st.max_solver_violation}, {"plan", &st.max_violation}, {"applied", &st.max_applied_violation}};
     for (const auto& [kind, v] : kinds)
@@ -355,7 +358,7 @@ io::Json distribution(std::vector<double> v) {
 io::Json summarize(const std::vector<Row>& rows, io::Json head) {
   io::Json s = std::move(head);
   std::map<std::string, int> status_counts, reason_counts, flag_counts;
-  int passed = 0, chatter_scenarios = 0, nan_scenarios = 0;
+  int passed = 0, chatter_scenarios = 0, nan_scenarios = 0, guarded = 0, passed_small = 0;
   long chatter_total = 0;
   std::vector<long> failed;
   std::map<std::string, std::vector<double>> dist;
@@ -369,7 +372,10 @@ io::Json summarize(const std::vector<Row>& rows, io::Json head) {
       ++reason_counts[status + (reason.empty() ? "" : ": " + reason)];
     } else {
       ++passed;
+      // A pass the guard stopped holds every limit, but may have dug next to nothing.
+      if (as_double(r, "volume_m3") < kSmallVolume) ++passed_small;
     }
+    if (as_double(r, "guard_stops") > 0) ++guarded;
     if (!r.at("flag").empty()) ++flag_counts[r.at("flag")];
     const double ch = as_double(r, "chatter");
     if (ch > 0) {
@@ -402,6 +408,7 @@ io::Json summarize(const std::vector<Row>& rows, io::Json head) {
   s["timeouts"] = status_counts.count("timeout") ? status_counts["timeout"] : 0;
   s["nan_scenarios"] = nan_scenarios;
   s["chatter"] = {{"scenarios", chatter_scenarios}, {"sign_changes", chatter_total}, {"window_s", kChatterWindow}};
+  s["guard_stopped"] = {{"scenarios", guarded}, {"passed_below_m3", passed_small}, {"m3", kSmallVolume}};
   s["worst_violation"] = worst;
   for (auto& [k, v] : dist) s[k] = distribution(v);
   s["not_passed"] = failed;

@@ -393,3 +393,29 @@ TEST_CASE("excavation: a dig the soil would stall re-plans on a thinner layer an
   CHECK(unchecked.passes.front().window.layer_depth > p.window.layer_depth);
   CHECK(unchecked.status == ExcavationStatus::limits_exceeded);
 }
+
+TEST_CASE("excavation: a start outside the strokes is bad input, a measured state at an end stop is planned from within them",
+          "[excavation][input]") {
+  const io::Scenario sc = io::load_scenario(scenario_file("shallow"));
+  const Model model(sc.machine);
+  const Limits& lim = model.limits();
+  Eigen::Vector4d q_L = model.cylinder_lengths(sc.task.start_q_theta);
+  q_L(1) = lim.cylinder_length_max(0) + 0.005;  // the boom 5 mm past its stroke
+  global::GlobalTask task = sc.task;
+  task.start_q_theta = model.joint_angles(q_L);
+  CHECK_THROWS_WITH(simulate_excavation(model, task, test::deterministic_one_pass(sc)),
+                    Catch::Contains("start_q_theta lies outside the strokes"));
+
+  // Between passes the plant's cylinders can stand a little past their strokes (the end stops
+  // give): the next plan starts at the nearest lengths within them, the rest unchanged.
+  const Eigen::Vector4d clamped = model.linkage().clamped_lengths(q_L);
+  CHECK(clamped(1) == lim.cylinder_length_max(0));
+  CHECK(clamped(0) == q_L(0));
+  CHECK(clamped.tail<2>() == q_L.tail<2>());
+  CHECK(model.linkage().check_lengths(clamped, 0.0) == LinkageStatus::ok);
+  const Eigen::Vector4d inside = model.cylinder_lengths(sc.task.start_q_theta);
+  CHECK(model.linkage().clamped_lengths(inside) == inside);
+  Eigen::Vector4d below = inside;
+  below(0) = lim.swing_angle_min - 0.1;
+  CHECK(model.linkage().clamped_lengths(below)(0) == lim.swing_angle_min);
+}

@@ -428,6 +428,11 @@ class Linkage {
     return s.d2theta_dL2().cwiseProduct(qdot_L.cwiseProduct(qdot_L));
   }
 
+  /// The nearest q_L inside the strokes and swing limits (NaN stays NaN).
+  Eigen::Vector4d clamped_lengths(const Eigen::Vector4d& q_L) const noexcept {
+    return q_L.cwiseMax(limits_.q_L_min()).cwiseMin(limits_.q_L_max());
+  }
+
   /// Checks that q_L is finite and inside the strokes and swing limits.
   template <typename Derived>
   LinkageStatus check_lengths(const Eigen::MatrixBase<Derived>& q_L, double tolerance = 1e-9) const {

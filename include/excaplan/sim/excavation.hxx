@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -115,6 +116,11 @@ EXCAPLAN_INLINE Terrain whole_region(const HeightProfile& ground, const Terrain&
   return t;
 }
 
+// The plant's cylinders give a little at their end stops; a plan starts within the strokes.
+EXCAPLAN_INLINE Eigen::Vector4d within_strokes(const Model& model, const Eigen::Vector4d& q_theta) {
+  return model.joint_angles(model.linkage().clamped_lengths(model.cylinder_lengths(q_theta)));
+}
+
 // How the pass guard gets the bucket out (ExcavationOptions::guard_depth): hold still where it
 // stopped, lift the tip straight up at its bucket angle until it clears the ground within a
 // bucket length, then carry to the dump pose like phase 3.
@@ -131,7 +137,7 @@ EXCAPLAN_INLINE Retreat plan_retreat(const Model& model, const Plant& plant, con
   using Clock = std::chrono::steady_clock;
   const auto start = Clock::now();
   Retreat out;
-  const Eigen::Vector4d q0 = plant.measured_state().head<4>();
+  const Eigen::Vector4d q0 = within_strokes(model, plant.measured_state().head<4>());
   const Eigen::Vector3d e0 = model.tip_pose(q0);
   const HeightProfile& cut = plant.cut_surface();
   const global::TransferOptions& carry_options = planner.options().carry;
@@ -207,6 +213,13 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
                                                      const ExcavationOptions& options,
                                                      const std::function<void(const PassResult&, int)>& on_pass) {
   options.check();
+  {
+    Eigen::Vector4d q_L;
+    const Linkage& linkage = model.linkage();
+    if (linkage.try_cylinder_lengths(first_task.start_q_theta, q_L) != LinkageStatus::ok ||
+        linkage.check_lengths(q_L) != LinkageStatus::ok)
+      detail::raise("simulate_excavation: the task's start_q_theta lies outside the strokes or the swing limits");
+  }
   ExcavationResult result;
   const Terrain& region = first_task.terrain;
   const double width = model.geometry().bucket_width;
@@ -289,7 +302,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       break;
     }
     use_window(pass_terrain);
-    task.start_q_theta = plant.q_theta();
+    task.start_q_theta = detail::within_strokes(model, plant.q_theta());
     // Every global plan of the pass, kept or not, counts in its plan time.
     const auto account = [&r](const global::GlobalPlan& g) {
       r.plan_time += g.plan_time;
@@ -299,9 +312,19 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       r.dig_iterations += g.dig.iterations;
       r.transfer_iterations += g.approach.iterations + g.carry.iterations;
     };
-    const auto plan_window = [&](const PassWindow& w) {
-      return (was_guarded(w) ? careful_planner : planner).plan(task, options.backend);
+    // A task the planner rejects (it throws on bad input) fails the plan, not the job's caller:
+    // the pass's task comes from the ground as cut and the state as measured.
+    const auto plan_with = [&](const global::GlobalPlanner& p) {
+      try {
+        return p.plan(task, options.backend);
+      } catch (const std::exception& e) {
+        global::GlobalPlan rejected;
+        rejected.status = nlp::Status::invalid_problem;
+        rejected.message = std::string("the planner rejected the pass's task: ") + e.what();
+        return rejected;
+      }
     };
+    const auto plan_window = [&](const PassWindow& w) { return plan_with(was_guarded(w) ? careful_planner : planner); };
     r.plan = plan_window(r.window);
     account(r.plan);
     // The plan's volume against what its path cuts from the real ground.
@@ -344,7 +367,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
         // A cut ground can leave the dig NLP slow rather than infeasible: a longer budget once.
         global::GlobalPlannerOptions patient = planner_options;
         patient.dig.solver.max_iterations *= 4;
-        global::GlobalPlan again = global::GlobalPlanner(model, patient).plan(task, options.backend);
+        global::GlobalPlan again = plan_with(global::GlobalPlanner(model, patient));
         replanned(again, ReplanCause::failed);
         if (succeeded(again)) r.plan = std::move(again);
       }
