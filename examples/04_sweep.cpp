@@ -79,7 +79,9 @@ std::vector<std::string> parameter_columns() {
 
 /// What a worker measures.
 std::vector<std::string> result_columns() {
-  std::vector<std::string> c = {"status", "reason", "message", "plan_status", "plan_time_s", "volume_m3", "guard_stops"};
+  std::vector<std::string> c = {"status",    "reason",      "message",        "plan_status",   "plan_time_s",
+                                "volume_m3", "guard_stops", "passes_run",     "remaining_m3",  "gap_mean_m",
+                                "gap_above_m", "gap_below_m"};
   for (const char* kind : {"solver", "plan", "applied"})
     for (const char* f : kFamilies) c.push_back(std::string(kind) + "_" + f);
   for (const char* n : {"tip_rms_m", "mpc_calls", "mpc_median_ms", "mpc_p99_ms", "mpc_max_ms", "converged_fraction",
@@ -294,6 +296,15 @@ int run_worker(const std::string& scenario_path, const std::string& result_path,
     r["volume_m3"] = number(run.total_volume());
     r["guard_stops"] = std::to_string(std::count_if(run.passes.begin(), run.passes.end(),
                                                     [](const PassResult& p) { return p.stop != PassStop::none; }));
+    // How far the job got: the ground after the last pass against the achievable goal.
+    r["passes_run"] = std::to_string(run.passes.size());
+    if (!run.surfaces.empty()) {
+      const GoalGap gap = goal_gap(run.surfaces.back(), run.goal);
+      r["remaining_m3"] = number(gap.remaining_area * model.geometry().bucket_width);
+      r["gap_mean_m"] = number(gap.mean_abs);
+      r["gap_above_m"] = number(gap.max_above);
+      r["gap_below_m"] = number(gap.max_below);
+    }
     const std::pair<const char*, const local::FamilyViolation*> kinds[3] = {
         {"solver", &st.max_solver_violation}, {"plan", &st.max_violation}, {"applied", &st.max_applied_violation}};
     for (const auto& [kind, v] : kinds)
