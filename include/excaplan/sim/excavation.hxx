@@ -399,8 +399,7 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
             (f * depth_cap->heights().cwiseMin(options.pass.layer_depth)).cwiseMax(options.layer_force.min_depth);
         depth_cap = HeightProfile(depth_cap->x_start(), depth_cap->spacing(), thinner);
         cap = &*depth_cap;
-        replan(options.pass, ReplanCause::force);
-        if (!succeeded(r.plan)) break;
+        replan(options.pass, ReplanCause::force);  // keeps the plan it has when the new one fails
         r.force_usage = force_usage();
       }
     }
