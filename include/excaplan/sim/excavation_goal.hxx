@@ -70,16 +70,24 @@ EXCAPLAN_INLINE ExcavationGoal achievable_goal(const Model& model, const Terrain
   ExcavationGoal out;
   out.x_min = terrain.x_min;
   out.x_max = terrain.x_max;
-  const double x_start = ground.x_start(), span = ground.x_end() - ground.x_start();
-  const Eigen::Index cells = std::max<Eigen::Index>(1, Eigen::Index(std::ceil(span / options.spacing - 1e-9)));
-  const double dx = span / double(cells);
+  // The grid has nodes on x_min and x_max, and the goal meets the ground there: nothing
+  // outside the region is dug, so a wall starts at the region's edge and no steeper than the
+  // wall slope.
+  const Eigen::Index region_cells =
+      std::max<Eigen::Index>(1, Eigen::Index(std::ceil((terrain.x_max - terrain.x_min) / options.spacing - 1e-9)));
+  const double dx = (terrain.x_max - terrain.x_min) / double(region_cells);
+  const Eigen::Index before = Eigen::Index(std::floor((terrain.x_min - ground.x_start()) / dx + 1e-9));
+  const Eigen::Index after = Eigen::Index(std::floor((ground.x_end() - terrain.x_max) / dx + 1e-9));
+  const Eigen::Index cells = before + region_cells + after;
+  const double x_start = terrain.x_min - dx * double(before);
   Eigen::VectorXd x(cells + 1), z_ground(cells + 1), z_target(cells + 1), z_clip(cells + 1);
-  for (Eigen::Index i = 0; i <= cells; ++i) x(i) = x_start + dx * double(i);
+  for (Eigen::Index i = 0; i <= cells; ++i) x(i) = i == before ? terrain.x_min : x_start + dx * double(i);
+  x(before + region_cells) = terrain.x_max;
   out.reach_floor = digging_reach_floor(model, x, swing, options);
-  const auto inside = [&](double xi) { return xi >= terrain.x_min - 1e-9 && xi <= terrain.x_max + 1e-9; };
+  const auto inside_node = [&](Eigen::Index i) { return i >= before && i <= before + region_cells; };
   for (Eigen::Index i = 0; i <= cells; ++i) {
     z_ground(i) = ground.height(x(i));
-    if (inside(x(i))) {
+    if (inside_node(i)) {
       z_target(i) = std::min(terrain.target_height(x(i)), z_ground(i));
       z_clip(i) = std::min(std::max(z_target(i), out.reach_floor(i) + options.reach_margin), z_ground(i));
     } else {
@@ -89,6 +97,8 @@ EXCAPLAN_INLINE ExcavationGoal achievable_goal(const Model& model, const Terrain
   // The slope-limited envelope: the lowest profile above z_clip with |dz/dx| ≤ tan(slope).
   const double drop = std::tan(options.max_wall_slope) * dx;
   Eigen::VectorXd g = z_clip;
+  g(before) = z_ground(before);
+  g(before + region_cells) = z_ground(before + region_cells);
   for (Eigen::Index i = 1; i <= cells; ++i) g(i) = std::max(g(i), g(i - 1) - drop);
   for (Eigen::Index i = cells - 1; i >= 0; --i) g(i) = std::max(g(i), g(i + 1) - drop);
   g = g.cwiseMin(z_ground);
@@ -96,11 +106,11 @@ EXCAPLAN_INLINE ExcavationGoal achievable_goal(const Model& model, const Terrain
   double region_nodes = 0.0, equal_nodes = 0.0;
   Eigen::Index run_start = -1;
   for (Eigen::Index i = 0; i <= cells; ++i) {
-    const bool in = inside(x(i));
+    const bool in = inside_node(i);
     const bool departs = in && g(i) - z_target(i) > 1e-3;
     if (in) {
       // Trapezoid weights: half cells at the region's first and last node.
-      const double w = dx * ((i > 0 && inside(x(i - 1)) ? 0.5 : 0.0) + (i < cells && inside(x(i + 1)) ? 0.5 : 0.0));
+      const double w = dx * ((i > before ? 0.5 : 0.0) + (i < before + region_cells ? 0.5 : 0.0));
       out.unreachable_area += w * (z_clip(i) - z_target(i));
       out.wall_area += w * (g(i) - z_clip(i));
       region_nodes += 1.0;

@@ -31,7 +31,7 @@ struct PassPlannerOptions {
   /// it, plus the margin): a tip that lags outward by a few cm while it dives cuts a steep wall
   /// several times as deep (×3.7 at 75°). Layer passes, then the grading pass.
   double wall_margin = 0.05;
-  double grading_wall_margin = 0.01;
+  double grading_wall_margin = 0.02;
   double min_window = 0.8;       ///< shortest window, m
   /// Longest window, m: over a longer cut the dig NLP's waypoints are too sparse for the timed
   /// reference between them to stay on a thin layer.
