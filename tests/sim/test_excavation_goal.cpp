@@ -200,6 +200,36 @@ TEST_CASE("pass planner: far-to-near windows of about one bucket, floors at the 
   CHECK_THROWS_WITH(plan_next_pass(ground, g, capacity_area, o, w, t), Catch::Contains("layer_depth"));
 }
 
+TEST_CASE("pass planner: soil left on a wall, where a layer's floor keeps off, gets the grading pass",
+          "[excavation][pass]") {
+  const Model& m = default_model();
+  const ExcavationGoal g = achievable_goal(m, flat_task(1.5, 4.5, 9.5), flat_ground(), 0.0);
+  // 5 cm over the floor (less than floor_margin), and a band 0.4 m thick (vertically) on the far
+  // wall: thicker than a grading pass takes, but a layer's floor keeps wall_margin off the wall.
+  Eigen::VectorXd z = g.goal.heights();
+  for (Eigen::Index i = 0; i < z.size(); ++i) {
+    const double x = g.goal.x_at(i);
+    if (x > 4.5 && x < 9.5) z(i) = std::min(0.0, z(i) + (x > 8.9 ? 0.4 : 0.05));
+  }
+  const HeightProfile ground(g.goal.x_start(), g.goal.spacing(), z);
+  const double capacity_area = 1.27 / 1.4;
+  PassPlannerOptions o;
+  PassWindow w;
+  Terrain t;
+  REQUIRE(plan_next_pass(ground, g, capacity_area, o, w, t));
+  CHECK(w.grading);
+  CHECK(w.x_hi == Approx(9.5));
+  // Its floor is the goal kept grading_wall_margin off the wall: the band comes off but a few cm.
+  const double wall_x = 9.3;  // on the wall, 0.75 m below the ground
+  CHECK(t.target.value(wall_x) < g.height(wall_x + o.grading_wall_margin) + 0.02);
+  CHECK(t.target.value(wall_x) < ground.height(wall_x) - 0.3);
+  // Without the rule the layer pass comes, and its floor leaves almost all the band.
+  o.min_layer_fill = 0.0;
+  REQUIRE(plan_next_pass(ground, g, capacity_area, o, w, t));
+  CHECK_FALSE(w.grading);
+  CHECK(w.area < 0.15 * capacity_area);
+}
+
 TEST_CASE("pass planner: a window set aside is not dug, the soil elsewhere is", "[excavation][pass]") {
   const Model& m = default_model();
   const HeightProfile ground = flat_ground();

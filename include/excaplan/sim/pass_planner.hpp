@@ -37,6 +37,9 @@ struct PassPlannerOptions {
   /// reference between them to stay on a thin layer.
   double max_window = 2.5;
   double grading_window = 1.8;  ///< longest window of a grading pass, m (see max_window)
+  /// A layer pass whose floor leaves less than this × V_max to cut in its window (the soil left
+  /// stands on a wall, within wall_margin, or within floor_margin of the goal) is a grading pass.
+  double min_layer_fill = 0.15;
   double overlap = 0.5;     ///< a window reaches this far back over the ground already cut, m
   double spacing = 0.05;    ///< knots of the pass terrain's height fields, m
 

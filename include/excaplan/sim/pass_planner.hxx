@@ -33,6 +33,8 @@ EXCAPLAN_INLINE void PassPlannerOptions::check() const {
     detail::raise("PassPlannerOptions: max_window must be at least min_window");
   if (!positive(min_window)) detail::raise("PassPlannerOptions: min_window must be positive");
   if (!positive(spacing)) detail::raise("PassPlannerOptions: spacing must be positive");
+  if (!(std::isfinite(min_layer_fill) && min_layer_fill >= 0.0))
+    detail::raise("PassPlannerOptions: min_layer_fill must be non-negative");
 }
 
 EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const ExcavationGoal& goal, double capacity_area,
@@ -113,19 +115,27 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   w.grading = thickest <= o.grading_depth + o.floor_margin;
   // The grading pass cuts its whole material, every other pass a layer; both within the cap.
   const auto layer = [&](double x) { return w.grading ? std::min(thickest + o.done_tolerance, cap(x)) : cap(x); };
-  w.layer_depth = d;
-  for (std::ptrdiff_t k = lo; k <= hi; ++k) w.layer_depth = std::min(w.layer_depth, layer(xs[size_t(k)]));
-
   const Eigen::Index cells = std::max<Eigen::Index>(1, Eigen::Index(std::ceil((w.x_hi - w.x_lo) / o.spacing - 1e-9)));
   const double h = (w.x_hi - w.x_lo) / double(cells);
   Eigen::VectorXd s(cells + 1), f(cells + 1);
-  for (Eigen::Index i = 0; i <= cells; ++i) {
-    const double xi = w.x_lo + h * double(i);
-    s(i) = ground.height(xi);
-    // At least 1 mm below the ground, so that the floor stays under the surface between knots.
-    const double floor = w.grading ? wall_goal(xi, o.grading_wall_margin) + o.grading_margin
-                                   : wall_goal(xi, o.wall_margin) + o.floor_margin;
-    f(i) = std::min(std::max(floor, s(i) - layer(xi)), s(i) - 1e-3);
+  const auto make_floor = [&]() {
+    w.layer_depth = d;
+    for (std::ptrdiff_t k = lo; k <= hi; ++k) w.layer_depth = std::min(w.layer_depth, layer(xs[size_t(k)]));
+    for (Eigen::Index i = 0; i <= cells; ++i) {
+      const double xi = w.x_lo + h * double(i);
+      s(i) = ground.height(xi);
+      // At least 1 mm below the ground, so that the floor stays under the surface between knots.
+      const double floor = w.grading ? wall_goal(xi, o.grading_wall_margin) + o.grading_margin
+                                     : wall_goal(xi, o.wall_margin) + o.floor_margin;
+      f(i) = std::min(std::max(floor, s(i) - layer(xi)), s(i) - 1e-3);
+    }
+    return h * ((s - f).sum() - 0.5 * (s(0) - f(0) + s(cells) - f(cells)));
+  };
+  // A layer that would leave most of the window's soil (it stands on the walls, or thinner than
+  // floor_margin above the goal elsewhere) gives way to the grading pass.
+  if (make_floor() < o.min_layer_fill * capacity_area && !w.grading) {
+    w.grading = true;
+    make_floor();
   }
   const HeightField surface(w.x_lo, h, s, "pass surface");
   for (int attempt = 0;; ++attempt) {
