@@ -130,6 +130,25 @@ TEST_CASE("dig problem: sizes, row families and sparsity", "[dig]") {
   CHECK(q.row_count(DigConstraint::heel) == 4 * n - 6);
 
   // Bounded steps: one row per segment, |E_k − E_{k−1}|² against the tip of the model itself.
+  // The bucket entering from the air: one row, the first heel's height above the surface, from
+  // the chain's own heel (a sloped surface, so that the row reads it at the heel's x).
+  CHECK(p.row_count(DigConstraint::entry_heel) == 0);
+  {
+    DigOptions entry = o;
+    entry.entry_heel = true;
+    const Polynomial slope{0.3, -0.05};
+    DigProblem e(model, Terrain(slope, Polynomial{-0.6}, 4.5, 9.5), 0.0, entry);
+    REQUIRE(e.row_count(DigConstraint::entry_heel) == 1);
+    CHECK(e.num_constraints() == p.num_constraints() + 1);
+    std::mt19937 rng(11u);
+    const Eigen::VectorXd x = random_point(e, rng);
+    Eigen::VectorXd g(e.num_constraints());
+    REQUIRE(e.constraints(x, g));
+    const Eigen::Vector4d q_L(0.0, x(0), x(1), x(2));
+    const ChainPose<double> c = chain_pose(model.geometry(), model.joint_angles(q_L));
+    CHECK(g(e.row_offset(DigConstraint::entry_heel)) == Approx(c.heel.y() - slope.value(c.heel.x())).margin(1e-12));
+  }
+
   DigOptions bounded = o;
   bounded.max_step = 0.3;
   DigProblem b(model, flat(-0.4), 0.0, bounded);
@@ -193,9 +212,10 @@ TEST_CASE("dig problem: gradient, Jacobian and Hessian against finite difference
   for (int segments : {20, 7}) {
     DigOptions o;
     o.segments = segments;
-    if (segments == 7) {  // the step and rake rows too
+    if (segments == 7) {  // the step, rake and entry rows too
       o.max_step = 0.4;
       o.max_rake = 1.3;
+      o.entry_heel = true;
     }
     DigProblem p(model, terrain, 0.0, o);
     std::mt19937 rng(5u + unsigned(segments));
@@ -237,6 +257,7 @@ TEST_CASE("dig problem on height fields: gradient, Jacobian and Hessian against 
       {{2.0, 0.0}, {4.8, -0.1}, {5.6, -0.9}, {8.0, -1.0}, {8.9, -0.3}, {9.6, -0.05}, {12.0, -0.1}});
   DigOptions o;
   o.segments = 20;
+  o.entry_heel = true;  // its row reads the surface's cubics at the heel
   std::mt19937 rng(17u);
   for (const HeightField* target : {&sampled_target, &trench}) {
     const Terrain terrain(surface, *target, 4.5, 9.5);

@@ -66,6 +66,10 @@ struct DigOptions {
   /// two waypoints far apart bends away from their chord (16 cm below a grading floor over a
   /// 1.6 m step), so the pass planner bounds the step.
   double max_step = std::numeric_limits<double>::infinity();
+  /// The bucket enters from the air: at the first waypoint its heel lies on or above the
+  /// surface (false: no such row, the paper's NLP). On ground already cut, a dig that starts at
+  /// the foot of a wall can otherwise have its heel inside the wall, a pose no approach reaches.
+  bool entry_heel = false;
   bool exact_hessian = true;                    ///< false: Ipopt uses limited-memory BFGS
   /// Heel rows of the NLP per waypoint: the lines of the last heel_lines cut segments (0: all
   /// of them, docs/design.md, section III-A). A positive value relaxes the problem; plan_dig uses
@@ -92,10 +96,11 @@ enum class DigConstraint : int {
   step_length,          ///< |E_k − E_{k−1}|² ≤ max_step², k = 1 … n₂ (m²; no rows when max_step = ∞)
   clearance,            ///< α_k ≥ α_min (sine product form, m²), k = 0 … n₂−1
   heel,                 ///< H_k on or above the line E_{j−1}E_j (m²), 1 ≤ j ≤ k ≤ n₂
+  entry_heel,           ///< H_z,0 − z_surf(H_x,0) ≥ 0 (no row unless DigOptions::entry_heel)
   swept_volume,         ///< V_swept − V ≥ 0
   capacity,             ///< V_cap(θ_n₂) − V ≥ 0
 };
-inline constexpr int kDigConstraintFamilies = 13;
+inline constexpr int kDigConstraintFamilies = 14;
 
 /// @brief Name of a constraint family, e.g. "clearance".
 inline const char* to_string(DigConstraint c) noexcept {
@@ -111,6 +116,7 @@ inline const char* to_string(DigConstraint c) noexcept {
     case DigConstraint::step_length: return "step_length";
     case DigConstraint::clearance: return "clearance";
     case DigConstraint::heel: return "heel";
+    case DigConstraint::entry_heel: return "entry_heel";
     case DigConstraint::swept_volume: return "swept_volume";
     case DigConstraint::capacity: return "capacity";
   }
@@ -167,6 +173,7 @@ namespace excaplan::global {
 ///   above the line of every segment already cut (docs/design.md, section III-A; the current
 ///   segment alone lets the heel sink into the soil behind a curved cut). As lines, not segments,
 ///   these rows also keep the cut convex under the bucket. Both families are line_clearance();
+/// - with DigOptions::entry_heel, H_z,0 ≥ z_surf(H_x,0): the bucket enters from the air;
 /// - V ≤ V_swept = w · (∫_{x_n₂}^{x_0} z_surf dx − Σ ½(z_k + z_{k−1})(x_{k−1} − x_k)) and
 ///   V ≤ V_cap(θ_n₂): the epigraph of V = min(V_swept, V_cap) (docs/design.md, eq. (4)).
 ///

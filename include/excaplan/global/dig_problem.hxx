@@ -351,6 +351,8 @@ EXCAPLAN_INLINE void DigProblem::build_rows() {
   for (int k = 1; k <= n_; ++k)
     for (int j = options_.heel_lines > 0 ? std::max(1, k - options_.heel_lines + 1) : 1; j <= k; ++j)
       add(DigConstraint::heel, k, j, {k, j - 1, j}, false);
+  family(DigConstraint::entry_heel);
+  if (options_.entry_heel) add(DigConstraint::entry_heel, 0, 0, {0}, false);
   family(DigConstraint::swept_volume);
   {
     RowInfo info;
@@ -402,6 +404,17 @@ EXCAPLAN_INLINE void DigProblem::evaluate_row(int r, int order, const Eigen::Ref
         t.gradient(b) = -1.0;
       }
       if (order >= 2) t.hessian(a, a) = terrain_.surface.second_derivative(xk);
+      break;
+    }
+    case DigConstraint::entry_heel: {
+      const double hx = yk(DigWaypoint::kHeelX);
+      t.value = yk(DigWaypoint::kHeelZ) - terrain_.surface.value(hx);
+      const int a = t.add(k, DigWaypoint::kHeelX), b = t.add(k, DigWaypoint::kHeelZ);
+      if (order >= 1) {
+        t.gradient(a) = -terrain_.surface.derivative(hx);
+        t.gradient(b) = 1.0;
+      }
+      if (order >= 2) t.hessian(a, a) = -terrain_.surface.second_derivative(hx);
       break;
     }
     case DigConstraint::above_target: {

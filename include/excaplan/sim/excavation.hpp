@@ -83,6 +83,9 @@ struct ExcavationOptions {
   /// When a window's plans fail, the pass tries up to this many other windows (the failed ones
   /// set aside until a pass succeeds) before it reports plan_failed.
   int window_retries = 2;
+  /// When a pass's dig planned but a transfer failed, the window is planned once more with the
+  /// transfers' clearance margin scaled by this (TransferOptions::clearance_margin).
+  double transfer_retry_clearance = 0.5;
   /// Each pass's layer is at most as deep as the earthmoving equation, with the site's soil,
   /// lets the cylinders hold at a digging pose (sim/layer_depth.hpp).
   bool force_limited_layers = true;
@@ -204,7 +207,8 @@ struct ExcavationResult {
 double gap_to_target(const HeightProfile& surface, const Terrain& terrain);
 
 /// @brief The global planner's settings simulate_excavation() plans with: options.planner, and
-///        with pass planning the bounded dig steps, the shape-preserving dig timing, the pass
+///        with pass planning the bounded dig steps and rake, the bucket entering from the air
+///        (DigOptions::entry_heel), the shape-preserving dig timing, the pass
 ///        dig's barrier update and heel screening (ExcavationOptions::dig_max_step,
 ///        shape_preserving_dig, pass_dig_mu_strategy, pass_dig_heel_screen).
 global::GlobalPlannerOptions pass_planner_options(const ExcavationOptions& options);
