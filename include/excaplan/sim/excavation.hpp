@@ -83,9 +83,6 @@ struct ExcavationOptions {
   /// When a window's plans fail, the pass tries up to this many other windows (the failed ones
   /// set aside until a pass succeeds) before it reports plan_failed.
   int window_retries = 2;
-  /// When a pass's dig planned but a transfer failed, the window is planned once more with the
-  /// transfers' clearance margin scaled by this (TransferOptions::clearance_margin).
-  double transfer_retry_clearance = 0.5;
   /// Each pass's layer is at most as deep as the earthmoving equation, with the site's soil,
   /// lets the cylinders hold at a digging pose (sim/layer_depth.hpp).
   bool force_limited_layers = true;

@@ -50,8 +50,6 @@ EXCAPLAN_INLINE void ExcavationOptions::check() const {
     detail::raise("ExcavationOptions: guard_speed_factor must lie in (0, 1]");
   if (window_retries < 0 || window_retries > 100)
     detail::raise("ExcavationOptions: window_retries must lie in [0, 100]");
-  if (!(transfer_retry_clearance > 0.0 && transfer_retry_clearance <= 1.0))
-    detail::raise("ExcavationOptions: transfer_retry_clearance must lie in (0, 1]");
   if (force_replans < 0 || force_replans > 10) detail::raise("ExcavationOptions: force_replans must lie in [0, 10]");
   if (!(force_check_fraction > 0.0))
     detail::raise("ExcavationOptions: force_check_fraction must be positive (infinity: no check)");
@@ -362,17 +360,6 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
       PassPlannerOptions finer = options.pass;
       finer.spacing = std::min(finer.spacing, options.terrain_spacing);
       replan(finer, ReplanCause::volume);
-    }
-    // A transfer into or out of a deep cut can find no curve that keeps the full clearance from
-    // its walls: the same window once more with a smaller one (tip and heel).
-    if (first_failed && options.pass_planning && nlp::is_success(r.plan.dig.status) &&
-        !(r.plan.approach.success() && r.plan.carry.success())) {
-      global::GlobalPlannerOptions tight = was_guarded(r.window) ? careful_options : planner_options;
-      tight.approach.clearance_margin *= options.transfer_retry_clearance;
-      tight.carry.clearance_margin *= options.transfer_retry_clearance;
-      global::GlobalPlan again = plan_with(global::GlobalPlanner(model, tight));
-      replanned(again, ReplanCause::failed);
-      if (succeeded(again)) r.plan = std::move(again);
     }
     if (first_failed && !succeeded(r.plan) && options.pass_planning) {
       PassPlannerOptions plain = options.pass;
