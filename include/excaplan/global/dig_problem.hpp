@@ -68,7 +68,8 @@ struct DigOptions {
   double max_step = std::numeric_limits<double>::infinity();
   /// The bucket enters from the air: at the first waypoint its heel lies on or above the
   /// surface (false: no such row, the paper's NLP). On ground already cut, a dig that starts at
-  /// the foot of a wall can otherwise have its heel inside the wall, a pose no approach reaches.
+  /// the foot of a wall can otherwise have its heel inside the wall, a pose no approach reaches;
+  /// simulate_excavation plans a pass once more with it when the approach fails.
   bool entry_heel = false;
   bool exact_hessian = true;                    ///< false: Ipopt uses limited-memory BFGS
   /// Heel rows of the NLP per waypoint: the lines of the last heel_lines cut segments (0: all

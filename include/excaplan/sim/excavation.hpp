@@ -204,8 +204,7 @@ struct ExcavationResult {
 double gap_to_target(const HeightProfile& surface, const Terrain& terrain);
 
 /// @brief The global planner's settings simulate_excavation() plans with: options.planner, and
-///        with pass planning the bounded dig steps and rake, the bucket entering from the air
-///        (DigOptions::entry_heel), the shape-preserving dig timing, the pass
+///        with pass planning the bounded dig steps and rake, the shape-preserving dig timing, the pass
 ///        dig's barrier update and heel screening (ExcavationOptions::dig_max_step,
 ///        shape_preserving_dig, pass_dig_mu_strategy, pass_dig_heel_screen).
 global::GlobalPlannerOptions pass_planner_options(const ExcavationOptions& options);

@@ -197,7 +197,6 @@ EXCAPLAN_INLINE global::GlobalPlannerOptions pass_planner_options(const Excavati
   if (!options.pass_planning) return o;
   o.dig.max_step = std::min(o.dig.max_step, options.dig_max_step);
   o.dig.max_rake = std::min(o.dig.max_rake, options.dig_max_rake);
-  o.dig.entry_heel = true;
   o.approach.clearance_contact_samples = std::max(o.approach.clearance_contact_samples, options.approach_contact_samples);
   o.timing.shape_preserving = o.timing.shape_preserving || options.shape_preserving_dig;
   if (!options.pass_dig_mu_strategy.empty()) {
@@ -371,6 +370,16 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
         global::GlobalPlannerOptions patient = planner_options;
         patient.dig.solver.max_iterations *= 4;
         global::GlobalPlan again = plan_with(global::GlobalPlanner(model, patient));
+        replanned(again, ReplanCause::failed);
+        if (succeeded(again)) r.plan = std::move(again);
+      }
+      // A dig that starts at the foot of a wall can have its heel inside the wall, where no
+      // approach reaches it: once more with the bucket entering from the air. Only now: such a
+      // dig starts higher and dives down the wall, which the pass guard often stops.
+      if (!succeeded(r.plan) && nlp::is_success(r.plan.dig.status) && !r.plan.approach.success()) {
+        global::GlobalPlannerOptions entering = was_guarded(r.window) ? careful_options : planner_options;
+        entering.dig.entry_heel = true;
+        global::GlobalPlan again = plan_with(global::GlobalPlanner(model, entering));
         replanned(again, ReplanCause::failed);
         if (succeeded(again)) r.plan = std::move(again);
       }
