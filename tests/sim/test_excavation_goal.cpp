@@ -196,9 +196,8 @@ TEST_CASE("pass planner: far-to-near windows of about one bucket, floors at the 
   CHECK(w.grading);
   CHECK(w.x_hi - w.x_lo <= o.grading_window + o.overlap + 1e-9);
   CHECK(t.target.value(0.5 * (w.x_lo + w.x_hi)) == Approx(g.height(0.5 * (w.x_lo + w.x_hi))).margin(2e-3));
-  // Its floor keeps grading_wall_margin off a wall ahead (away from the cabin, where a diving
-  // tip lags into it) and grading_near_wall_margin off one behind: the highest goal in
-  // [x − near, x + far], on the floor's knots, where the layer allows.
+  // Its floor keeps grading_wall_margin off the walls: the highest goal within it, on the
+  // floor's knots, where the layer allows.
   const Eigen::VectorXd& grading_knots = t.target.height_field().knots();
   int on_wall = 0;
   for (Eigen::Index i = 0; i + 1 < grading_knots.size(); ++i) {
@@ -206,7 +205,7 @@ TEST_CASE("pass planner: far-to-near windows of about one bucket, floors at the 
     double highest = g.height(x);
     for (int j = 0; j <= 40; ++j)
       highest = std::max({highest, g.height(x + o.grading_wall_margin * j / 40.0),
-                          g.height(x - o.grading_near_wall_margin * j / 40.0)});
+                          g.height(x - o.grading_wall_margin * j / 40.0)});
     const double expected = std::min(std::max(highest, almost.height(x) - w.layer_depth), almost.height(x) - 1e-3);
     INFO("x = " << x);
     CHECK(t.target.value(x) == Approx(expected).margin(2e-3));

@@ -31,11 +31,10 @@ struct PassPlannerOptions {
   /// it, plus the margin): a tip that lags outward by a few cm while it dives cuts a steep wall
   /// several times as deep (×3.7 at 75°). Layer passes, then the grading pass.
   double wall_margin = 0.05;
-  double grading_wall_margin = 0.015;
-  /// The grading pass's margin from a wall on the cabin's side, m. The bucket rises along
-  /// that wall, and a tip that lags there lags away from it; the far wall is where a diving tip
-  /// lags into the wall (up to 3.5 cm measured), hence grading_wall_margin.
-  double grading_near_wall_margin = 0.005;
+  /// The grading pass's: a diving tip lags into a far wall by up to 3.5 cm (measured), which
+  /// at 75° is 13 cm below the goal. With 1.5 cm (or 0.5 cm on the cabin's side only) the deep
+  /// job left 1.36 (0.46) m³ instead of 0.16: the guard stopped its dives down the 3 m walls.
+  double grading_wall_margin = 0.02;
   double min_window = 0.8;       ///< shortest window, m
   /// Longest window, m: over a longer cut the dig NLP's waypoints are too sparse for the timed
   /// reference between them to stay on a thin layer.

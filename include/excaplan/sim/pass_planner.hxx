@@ -23,8 +23,8 @@ EXCAPLAN_INLINE void PassPlannerOptions::check() const {
   if (!(std::isfinite(floor_margin) && floor_margin >= 0.0))
     detail::raise("PassPlannerOptions: floor_margin must be non-negative");
   if (!(std::isfinite(wall_margin) && wall_margin >= 0.0 && std::isfinite(grading_wall_margin) &&
-        grading_wall_margin >= 0.0 && std::isfinite(grading_near_wall_margin) && grading_near_wall_margin >= 0.0))
-    detail::raise("PassPlannerOptions: wall_margin, grading_wall_margin and grading_near_wall_margin must be non-negative");
+        grading_wall_margin >= 0.0))
+    detail::raise("PassPlannerOptions: wall_margin and grading_wall_margin must be non-negative");
   if (!(std::isfinite(grading_margin) && grading_margin >= 0.0))
     detail::raise("PassPlannerOptions: grading_margin must be non-negative");
   if (!(positive(grading_window) && grading_window >= min_window))
@@ -60,10 +60,10 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   const double r_max = *std::max_element(rs.begin(), rs.end());
   if (r_max <= o.done_tolerance) return false;
   const double dx = xs[1] - xs[0];
-  // The highest goal within [x − back, x + ahead]: the goal kept that far off its walls.
-  const auto wall_goal = [&](double x, double ahead, double back) {
+  // The highest goal within `reach` of x: the goal kept that far off its walls.
+  const auto wall_goal = [&](double x, double reach) {
     double z = goal.height(x);
-    for (int j = 1; j <= 4; ++j) z = std::max({z, goal.height(x + 0.25 * ahead * j), goal.height(x - 0.25 * back * j)});
+    for (int j = -4; j <= 4; ++j) z = std::max(z, goal.height(x + 0.25 * reach * j));
     return z;
   };
   const double d = o.layer_depth;
@@ -92,7 +92,7 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
   // its layer floor does not: the dive would run down all of it for nothing.
   const auto layer_soil = [&](std::ptrdiff_t k) {  // rs is 0 where set aside
     return rs[size_t(k)] > 0.0 &&
-           ground.height(xs[size_t(k)]) - (wall_goal(xs[size_t(k)], o.wall_margin, o.wall_margin) + o.floor_margin) > o.done_tolerance;
+           ground.height(xs[size_t(k)]) - (wall_goal(xs[size_t(k)], o.wall_margin) + o.floor_margin) > o.done_tolerance;
   };
   std::ptrdiff_t end = hi;
   while (end + 1 < std::ptrdiff_t(xs.size()) && layer_soil(end + 1) &&
@@ -125,8 +125,8 @@ EXCAPLAN_INLINE bool plan_next_pass(const HeightProfile& ground, const Excavatio
       const double xi = w.x_lo + h * double(i);
       s(i) = ground.height(xi);
       // At least 1 mm below the ground, so that the floor stays under the surface between knots.
-      const double floor = w.grading ? wall_goal(xi, o.grading_wall_margin, o.grading_near_wall_margin) + o.grading_margin
-                                     : wall_goal(xi, o.wall_margin, o.wall_margin) + o.floor_margin;
+      const double floor = w.grading ? wall_goal(xi, o.grading_wall_margin) + o.grading_margin
+                                     : wall_goal(xi, o.wall_margin) + o.floor_margin;
       f(i) = std::min(std::max(floor, s(i) - layer(xi)), s(i) - 1e-3);
     }
     return h * ((s - f).sum() - 0.5 * (s(0) - f(0) + s(cells) - f(cells)));
