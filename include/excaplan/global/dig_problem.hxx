@@ -393,41 +393,29 @@ EXCAPLAN_INLINE void DigProblem::evaluate_row(int r, int order, const Eigen::Ref
   t.start(order);
   const int k = info.k;
   const auto& yk = waypoints_[size_t(k)].y;
+  // sign · (z − curve(x)) of waypoint k's feature point (x, z): tip or heel against the surface
+  // or the target.
+  const auto height_row = [&](const TerrainCurve& curve, int fx, int fz, double sign) {
+    const double xv = yk(fx);
+    t.value = sign * (yk(fz) - curve.value(xv));
+    const int a = t.add(k, fx), b = t.add(k, fz);
+    if (order >= 1) {
+      t.gradient(a) = -sign * curve.derivative(xv);
+      t.gradient(b) = sign;
+    }
+    if (order >= 2) t.hessian(a, a) = -sign * curve.second_derivative(xv);
+  };
   switch (info.family) {
     case DigConstraint::surface_ends:
-    case DigConstraint::below_surface: {
-      const double xk = yk(DigWaypoint::kTipX);
-      t.value = terrain_.surface.value(xk) - yk(DigWaypoint::kTipZ);
-      const int a = t.add(k, DigWaypoint::kTipX), b = t.add(k, DigWaypoint::kTipZ);
-      if (order >= 1) {
-        t.gradient(a) = terrain_.surface.derivative(xk);
-        t.gradient(b) = -1.0;
-      }
-      if (order >= 2) t.hessian(a, a) = terrain_.surface.second_derivative(xk);
+    case DigConstraint::below_surface:
+      height_row(terrain_.surface, DigWaypoint::kTipX, DigWaypoint::kTipZ, -1.0);
       break;
-    }
-    case DigConstraint::entry_heel: {
-      const double hx = yk(DigWaypoint::kHeelX);
-      t.value = yk(DigWaypoint::kHeelZ) - terrain_.surface.value(hx);
-      const int a = t.add(k, DigWaypoint::kHeelX), b = t.add(k, DigWaypoint::kHeelZ);
-      if (order >= 1) {
-        t.gradient(a) = -terrain_.surface.derivative(hx);
-        t.gradient(b) = 1.0;
-      }
-      if (order >= 2) t.hessian(a, a) = -terrain_.surface.second_derivative(hx);
+    case DigConstraint::entry_heel:
+      height_row(terrain_.surface, DigWaypoint::kHeelX, DigWaypoint::kHeelZ, 1.0);
       break;
-    }
-    case DigConstraint::above_target: {
-      const double xk = yk(DigWaypoint::kTipX);
-      t.value = yk(DigWaypoint::kTipZ) - terrain_.target.value(xk);
-      const int a = t.add(k, DigWaypoint::kTipX), b = t.add(k, DigWaypoint::kTipZ);
-      if (order >= 1) {
-        t.gradient(a) = -terrain_.target.derivative(xk);
-        t.gradient(b) = 1.0;
-      }
-      if (order >= 2) t.hessian(a, a) = -terrain_.target.second_derivative(xk);
+    case DigConstraint::above_target:
+      height_row(terrain_.target, DigWaypoint::kTipX, DigWaypoint::kTipZ, 1.0);
       break;
-    }
     case DigConstraint::region: {
       t.value = yk(DigWaypoint::kTipX);
       const int a = t.add(k, DigWaypoint::kTipX);

@@ -71,8 +71,7 @@ EXCAPLAN_INLINE ExcavationGoal achievable_goal(const Model& model, const Terrain
   out.x_min = terrain.x_min;
   out.x_max = terrain.x_max;
   // The grid has nodes on x_min and x_max, and the goal meets the ground there: nothing
-  // outside the region is dug, so a wall starts at the region's edge and no steeper than the
-  // wall slope.
+  // outside the region is dug, so each wall starts at the region's edge.
   const Eigen::Index region_cells =
       std::max<Eigen::Index>(1, Eigen::Index(std::ceil((terrain.x_max - terrain.x_min) / options.spacing - 1e-9)));
   const double dx = (terrain.x_max - terrain.x_min) / double(region_cells);
