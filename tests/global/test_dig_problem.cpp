@@ -129,7 +129,6 @@ TEST_CASE("dig problem: sizes, row families and sparsity", "[dig]") {
   DigProblem q(model, flat(-0.4), 0.0, window);
   CHECK(q.row_count(DigConstraint::heel) == 4 * n - 6);
 
-  // Bounded steps: one row per segment, |E_k − E_{k−1}|² against the tip of the model itself.
   // The bucket entering from the air: one row, the first heel's height above the surface, from
   // the chain's own heel (a sloped surface, so that the row reads it at the heel's x).
   CHECK(p.row_count(DigConstraint::entry_heel) == 0);
@@ -149,6 +148,7 @@ TEST_CASE("dig problem: sizes, row families and sparsity", "[dig]") {
     CHECK(g(e.row_offset(DigConstraint::entry_heel)) == Approx(c.heel.y() - slope.value(c.heel.x())).margin(1e-12));
   }
 
+  // Bounded steps: one row per segment, |E_k − E_{k−1}|² against the tip of the model itself.
   DigOptions bounded = o;
   bounded.max_step = 0.3;
   DigProblem b(model, flat(-0.4), 0.0, bounded);

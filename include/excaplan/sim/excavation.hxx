@@ -354,13 +354,11 @@ EXCAPLAN_INLINE ExcavationResult simulate_excavation(const Model& model, const g
         r.window = w;
       }
     };
-    const bool first_failed = !succeeded(r.plan);
-    if (!first_failed && !volume_agrees() && options.pass_planning) {
+    if (succeeded(r.plan) && !volume_agrees() && options.pass_planning) {
       PassPlannerOptions finer = options.pass;
       finer.spacing = std::min(finer.spacing, options.terrain_spacing);
       replan(finer, ReplanCause::volume);
-    }
-    if (first_failed && !succeeded(r.plan) && options.pass_planning) {
+    } else if (!succeeded(r.plan) && options.pass_planning) {
       PassPlannerOptions plain = options.pass;
       plain.overlap = 0.0;
       plain.spacing = std::max(plain.spacing, 0.1);

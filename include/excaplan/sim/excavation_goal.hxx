@@ -80,7 +80,8 @@ EXCAPLAN_INLINE ExcavationGoal achievable_goal(const Model& model, const Terrain
   const Eigen::Index cells = before + region_cells + after;
   const double x_start = terrain.x_min - dx * double(before);
   Eigen::VectorXd x(cells + 1), z_ground(cells + 1), z_target(cells + 1), z_clip(cells + 1);
-  for (Eigen::Index i = 0; i <= cells; ++i) x(i) = i == before ? terrain.x_min : x_start + dx * double(i);
+  for (Eigen::Index i = 0; i <= cells; ++i) x(i) = x_start + dx * double(i);
+  x(before) = terrain.x_min;  // exactly, not to rounding
   x(before + region_cells) = terrain.x_max;
   out.reach_floor = digging_reach_floor(model, x, swing, options);
   const auto inside_node = [&](Eigen::Index i) { return i >= before && i <= before + region_cells; };
