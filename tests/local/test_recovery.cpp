@@ -9,6 +9,8 @@
 #include "excaplan/local/constraints.hpp"
 #include "excaplan/local/local_planner.hpp"
 
+#include <cmath>
+#include <cstdint>
 #include <cstdio>
 
 using excaplan::local::LocalPlan;
@@ -118,4 +120,56 @@ TEST_CASE("Recovery under binding limits: the default planner's loop cost is the
     CHECK(a.solved >= 99);
     CHECK(a.final_error < b.final_error + 5e-3);
   }
+}
+
+TEST_CASE("Recovery cold starts from random offsets and loads: solved within the cold budget, and `solved` is the solver's own",
+          "[local][recovery]") {
+  // Offsets up to 0.12 rad / 0.15 m and loads up to 3e5 N on the four moves below; a small
+  // linear congruential generator keeps the draws the same on every platform.
+  std::uint64_t state = 12345;
+  const auto uniform = [&state] {  // in [-1, 1)
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    return static_cast<double>(state >> 11) * 0x1.0p-52 - 1.0;
+  };
+  const QuinticMove moves[] = {
+      {Eigen::Vector4d(0.0, 2.8, 3.0, 2.2), Eigen::Vector4d(0.3, 3.1, 3.5, 2.4), 3.0, 0.2},
+      {Eigen::Vector4d(0.0, 2.7, 3.2, 2.3), Eigen::Vector4d(0.5, 2.8, 3.2, 2.3), 1.6, 0.1},
+      {Eigen::Vector4d(0.0, 3.1, 3.0, 2.0), Eigen::Vector4d(0.0, 2.85, 3.5, 2.4), 4.5, 0.0},
+      {Eigen::Vector4d(0.0, 2.7, 3.0, 2.1), Eigen::Vector4d(0.0, 2.95, 3.25, 2.1), 3.0, 0.0},
+  };
+  const LocalPlannerOptions defaults = local_test::deterministic_options(LocalPlannerOptions{}.max_iterations);
+  LocalPlannerOptions converged = local_test::deterministic_options(3000);
+  converged.cold_start_max_iterations = 5000;
+  converged.solver.constraint_tolerance = 1e-8;
+  converged.solver.cost_tolerance = 1e-12;
+  const double tol = defaults.solver.constraint_tolerance;
+  int solved = 0, total_iterations = 0, cases = 0;
+  for (int i = 0; i < 24; ++i) {
+    const QuinticMove& move = moves[i % 4];
+    const Eigen::Vector4d offset(0.12 * uniform(), 0.15 * uniform(), 0.15 * uniform(), 0.1 * uniform());
+    const Eigen::Vector4d load(3e4 * uniform(), 3e5 * uniform(), 3e5 * uniform(), 1.5e5 * uniform());
+    INFO("case " << i << ", offset " << offset.transpose() << ", load " << load.transpose());
+    const auto ref = excaplan::local::make_function_reference(move);
+    Vector8d x0 = Vector8d::Zero();
+    x0.head<4>() = move(0.0).q + offset;
+    LocalPlanner planner(default_model(), ref, defaults);
+    const LocalPlan& p = planner.plan(0.0, x0, load);
+    REQUIRE(local_test::plan_finite(p));
+    ++cases;
+    total_iterations += p.iterations;
+    // A solve the feasibility filter had to repair is not reported as converged.
+    if (p.converged()) CHECK(p.solver_violation.max() <= tol);
+    if (!p.converged()) continue;
+    ++solved;
+    LocalPlanner reference(default_model(), ref, converged);
+    const LocalPlan& r = reference.plan(0.0, x0, load);
+    REQUIRE(r.converged());
+    CHECK(std::abs(p.cost - r.cost) <= 1e-3 * r.cost);
+  }
+  std::printf("recovery cold starts: %d of %d solved, %.1f iterations on average\n", solved, cases,
+              total_iterations / static_cast<double>(cases));
+  // Measured 24 of 24, 13.2 iterations on average; with the previous initial_penalty of 1000
+  // and 4 inner iterations, 18 of 24 and 40.2.
+  CHECK(solved >= 23);
+  CHECK(total_iterations <= 25 * cases);
 }

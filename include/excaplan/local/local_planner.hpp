@@ -46,11 +46,13 @@ inline solver::AlDdpOptions default_mpc_solver_options() noexcept {
   // An MPC re-solves 20 ms later: polishing the cost beyond 1e-6 relative only buys zig-zag
   // iterations between two active sets (docs/design.md, Solver settings).
   o.cost_tolerance = 1e-6;
-  // Penalties start where a normalised constraint outweighs the tracking cost of a few sigma:
-  // with warm-started multipliers this halves the iterations of a solve in soil against 100.
-  // They are capped: warm starts keep them, and a constraint that was pushed to 1e8 and then
-  // leaves the active set makes every later step that touches it tiny.
-  o.initial_penalty = 1000.0;
+  // Penalties start low and grow only where a violation does not fall. Started at 1000, the
+  // inner problems were stiff and the stall test gave up on limits it would have met: the deep
+  // replay solved 55 % against 76 % at 10, and of 240 random recovery cold starts 74 ended
+  // infeasible against 1 (with cold_start_inner_iterations; docs/design.md, Solver settings). They are capped: warm starts keep them, and a constraint
+  // that was pushed to 1e8 and then leaves the active set makes every later step that touches
+  // it tiny.
+  o.initial_penalty = 10.0;
   o.penalty_max = 1e6;
   // Keep the curvature of constraints within 1 % of their limit in the model: the normalised
   // constraints of eq. (10) sit that close to their kink for long stretches of a flow-limited
@@ -88,6 +90,11 @@ struct LocalPlannerOptions {
   ///        new reference, within one MPC period.
   int cold_start_max_iterations = 200;
   double cold_start_max_time = 20e-3;
+  /// @brief Inner iterations between multiplier updates in a cold start (overrides
+  ///        solver.inner_iterations for it): without multipliers, updating after every few
+  ///        steps only adds outer iterations (random recovery starts: a median of 13 iterations
+  ///        against 17 with the warm starts' 4).
+  int cold_start_inner_iterations = 10;
   /// @brief A call up to this many steps after the previous one is warm-started by shifting;
   ///        a longer gap, or a call earlier than the previous, starts cold.
   int max_shift_steps = 5;

@@ -46,6 +46,8 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
       problem_.shift_cache();
     }
   } else {
+    // The cold options first: reset() sets every penalty to their initial one.
+    solver_.set_options(cold_options_);
     solver_.reset();
     for (int k = 0; k < n; ++k) initial_inputs_.col(k) = problem_.reference_acceleration(k);
     solver_.set_initial_inputs(initial_inputs_);
@@ -56,8 +58,6 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
   if (payload_mass != problem_.payload_mass()) solver_.invalidate_jacobians();
   problem_.set_disturbance(delta_hat_L, payload_mass);
   problem_.set_initial_state(x_measured);
-  // Both option sets were validated by the constructor: set_options() cannot throw here.
-  if (!warm) solver_.set_options(cold_options_);
   // Penalties raised by a solve that stopped early are a transient's, not this problem's.
   if (warm && plan_.status != solver::Status::solved) solver_.reset_penalties();
   const Solver::Result info = solver_.solve(x_measured);
@@ -95,9 +95,10 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
   report(p);
   // The solver flags as `infeasible` a solve whose only violation is in the stage-0 rows fixed
   // by x0, measured with the smoothed flows (an upper bound). When the exact formulas find
-  // x0 and the plan within tolerance, the start was feasible after all.
+  // x0 and the solver's own plan within tolerance, the start was feasible after all. The
+  // filtered plan does not count: a solve the filter had to repair did not converge.
   const double tol = options_.solver.constraint_tolerance;
-  if (p.status == solver::Status::infeasible && p.violation.max() <= tol && p.initial_violation.max() <= tol)
+  if (p.status == solver::Status::infeasible && p.solver_violation.max() <= tol && p.initial_violation.max() <= tol)
     p.status = solver::Status::solved;
   // After a numerical failure the stored trajectory is no warm start worth keeping.
   has_solution_ = p.status != solver::Status::numerical_error;
@@ -123,6 +124,8 @@ EXCAPLAN_INLINE auto LocalPlanner::checked(const Options& o) -> const Options& {
     excaplan::detail::raise("LocalPlannerOptions::cold_start_max_iterations must be >= 1");
   if (!(std::isfinite(o.cold_start_max_time) && o.cold_start_max_time >= 0.0))
     excaplan::detail::raise("LocalPlannerOptions::cold_start_max_time must be >= 0");
+  if (o.cold_start_inner_iterations < 1)
+    excaplan::detail::raise("LocalPlannerOptions::cold_start_inner_iterations must be >= 1");
   solver::detail::validate(solver_options(o));
   solver::detail::validate(cold_solver_options(o));
   return o;
@@ -132,6 +135,7 @@ EXCAPLAN_INLINE solver::AlDdpOptions LocalPlanner::cold_solver_options(const Opt
   solver::AlDdpOptions s = o.solver;
   s.max_iterations = o.cold_start_max_iterations;
   s.max_time = o.max_time == 0.0 ? 0.0 : o.cold_start_max_time;
+  s.inner_iterations = o.cold_start_inner_iterations;
   return s;
 }
 
