@@ -42,7 +42,7 @@
 // solver.constraint_tolerance = 1e-4 (the default before the polish); `nopolish` the default
 // without the polish (the augmented Lagrangian alone).
 // The set-up (once per case, not timed) runs the same loop with a converged planner (3000
-// iterations warm and cold, tolerance 1e-7, cost tolerance 1e-12, inner problems to 1e-6, no time limit). Counters:
+// iterations warm and cold, tolerance 1e-7, cost tolerance 1e-12, no time limit). Counters:
 //   median_ms, p90_ms, p99_ms, max_ms               wall time per solve (plan() as a whole)
 //   median_cpu_ms, p90_cpu_ms, p99_cpu_ms, max_cpu_ms   the thread's CPU time per solve
 //   converged     fraction of solves with LocalPlan::converged()
@@ -427,8 +427,6 @@ LocalPlannerOptions converged_options() {
   o.cold_start_max_iterations = 3000;
   o.solver.constraint_tolerance = 1e-7;
   o.solver.cost_tolerance = 1e-12;
-  o.solver.intermediate_cost_tolerance = 1e-6;  // inner problems solved before each update
-  o.cold_start_intermediate_cost_tolerance = 1e-6;
   return o;
 }
 

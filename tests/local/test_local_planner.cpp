@@ -302,9 +302,6 @@ TEST_CASE("Budgets: the iteration cap returns the best iterate with its status",
   bad.cold_start_inner_iterations = 0;
   CHECK_THROWS_AS(LocalPlanner(default_model(), ref, bad), excaplan::invalid_argument);
   bad = LocalPlannerOptions{};
-  bad.cold_start_intermediate_cost_tolerance = -1.0;
-  CHECK_THROWS_AS(LocalPlanner(default_model(), ref, bad), excaplan::invalid_argument);
-  bad = LocalPlannerOptions{};
   bad.solver.armijo = 2.0;  // solver settings are checked at construction too
   CHECK_THROWS_AS(LocalPlanner(default_model(), ref, bad), excaplan::invalid_argument);
 }

@@ -100,8 +100,6 @@ TEST_CASE("Recovery under binding limits: the default planner's loop cost is the
     converged.cold_start_max_iterations = 3000;
     converged.solver.constraint_tolerance = 1e-7;
     converged.solver.cost_tolerance = 1e-12;
-    converged.solver.intermediate_cost_tolerance = 1e-6;  // inner problems solved before each update
-    converged.cold_start_intermediate_cost_tolerance = 1e-6;
     const Loop a = run(defaults, move, x0, cs.load, 100);
     const Loop b = run(converged, move, x0, cs.load, 100);
     const double ratio = a.cost / b.cost;
@@ -143,8 +141,6 @@ TEST_CASE("Recovery cold starts from random offsets and loads: solved within the
   LocalPlannerOptions converged = local_test::deterministic_options(3000);
   converged.cold_start_max_iterations = 5000;
   converged.solver.constraint_tolerance = 1e-8;
-  converged.solver.intermediate_cost_tolerance = 1e-6;  // inner problems solved before each update
-  converged.cold_start_intermediate_cost_tolerance = 1e-6;
   converged.solver.cost_tolerance = 1e-12;
   const double tol = defaults.solver.constraint_tolerance;
   int solved = 0, total_iterations = 0, cases = 0;
@@ -167,7 +163,6 @@ TEST_CASE("Recovery cold starts from random offsets and loads: solved within the
     ++solved;
     LocalPlanner reference(default_model(), ref, converged);
     const LocalPlan& r = reference.plan(0.0, x0, load);
-    INFO("reference: " << excaplan::solver::to_string(r.status) << " after " << r.iterations << " iterations, violation " << r.solver_violation.max());
     REQUIRE(r.converged());
     CHECK(std::abs(p.cost - r.cost) <= 1e-3 * r.cost);
   }

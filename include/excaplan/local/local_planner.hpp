@@ -46,10 +46,6 @@ inline solver::AlDdpOptions default_mpc_solver_options() noexcept {
   // An MPC re-solves 20 ms later: polishing the cost beyond 1e-6 relative only buys zig-zag
   // iterations between two active sets (docs/design.md, Solver settings).
   o.cost_tolerance = 1e-6;
-  // With low penalties the multipliers carry the limits; move them as soon as the inner
-  // problem is stationary to 1e-4: 1e-5 spent about half an iteration per warm start more on
-  // inner steps the next update undoes (docs/design.md, Solver settings).
-  o.intermediate_cost_tolerance = 1e-4;
   // Penalties start low and grow only where a violation does not fall. Started at 1000, the
   // inner problems were stiff and the stall test gave up on limits it would have met: the deep
   // replay solved 55 % against 76 % at 10, and of 240 random recovery cold starts 74 ended
@@ -99,10 +95,6 @@ struct LocalPlannerOptions {
   ///        steps only adds outer iterations (random recovery starts: a median of 13 iterations
   ///        against 17 with the warm starts' 4).
   int cold_start_inner_iterations = 10;
-  /// @brief ... and its intermediate_cost_tolerance: the first multipliers come from inner
-  ///        problems solved to 1e-5 (240 random starts: 1 ended unsolved, against 5 with the
-  ///        warm starts' 1e-4).
-  double cold_start_intermediate_cost_tolerance = 1e-5;
   /// @brief A call up to this many steps after the previous one is warm-started by shifting;
   ///        a longer gap, or a call earlier than the previous, starts cold.
   int max_shift_steps = 5;

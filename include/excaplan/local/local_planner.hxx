@@ -126,8 +126,6 @@ EXCAPLAN_INLINE auto LocalPlanner::checked(const Options& o) -> const Options& {
     excaplan::detail::raise("LocalPlannerOptions::cold_start_max_time must be >= 0");
   if (o.cold_start_inner_iterations < 1)
     excaplan::detail::raise("LocalPlannerOptions::cold_start_inner_iterations must be >= 1");
-  if (!(std::isfinite(o.cold_start_intermediate_cost_tolerance) && o.cold_start_intermediate_cost_tolerance > 0.0))
-    excaplan::detail::raise("LocalPlannerOptions::cold_start_intermediate_cost_tolerance must be > 0");
   solver::detail::validate(solver_options(o));
   solver::detail::validate(cold_solver_options(o));
   return o;
@@ -138,7 +136,6 @@ EXCAPLAN_INLINE solver::AlDdpOptions LocalPlanner::cold_solver_options(const Opt
   s.max_iterations = o.cold_start_max_iterations;
   s.max_time = o.max_time == 0.0 ? 0.0 : o.cold_start_max_time;
   s.inner_iterations = o.cold_start_inner_iterations;
-  s.intermediate_cost_tolerance = o.cold_start_intermediate_cost_tolerance;
   return s;
 }
 
