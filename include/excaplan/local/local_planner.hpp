@@ -49,9 +49,9 @@ inline solver::AlDdpOptions default_mpc_solver_options() noexcept {
   // Penalties start low and grow only where a violation does not fall. Started at 1000, the
   // inner problems were stiff and the stall test gave up on limits it would have met: the deep
   // replay solved 55 % against 76 % at 10, and of 240 random recovery cold starts 74 ended
-  // infeasible against 1 (with cold_start_inner_iterations; docs/design.md, Solver settings). They are capped: warm starts keep them, and a constraint
-  // that was pushed to 1e8 and then leaves the active set makes every later step that touches
-  // it tiny.
+  // infeasible against 1 (with cold_start_inner_iterations; docs/design.md, Solver settings).
+  // They are capped: warm starts keep them, and a constraint that was pushed to 1e8 and then
+  // leaves the active set makes every later step that touches it tiny.
   o.initial_penalty = 10.0;
   o.penalty_max = 1e6;
   // Keep the curvature of constraints within 1 % of their limit in the model: the normalised
