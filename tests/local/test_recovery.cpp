@@ -9,6 +9,7 @@
 #include "excaplan/local/constraints.hpp"
 #include "excaplan/local/local_planner.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -144,6 +145,7 @@ TEST_CASE("Recovery cold starts from random offsets and loads: solved within the
   converged.solver.cost_tolerance = 1e-12;
   const double tol = defaults.solver.constraint_tolerance;
   int solved = 0, total_iterations = 0, cases = 0;
+  double worst_gap = 0.0;
   for (int i = 0; i < 24; ++i) {
     const QuinticMove& move = moves[i % 4];
     const Eigen::Vector4d offset(0.12 * uniform(), 0.15 * uniform(), 0.15 * uniform(), 0.1 * uniform());
@@ -163,11 +165,12 @@ TEST_CASE("Recovery cold starts from random offsets and loads: solved within the
     ++solved;
     LocalPlanner reference(default_model(), ref, converged);
     const LocalPlan& r = reference.plan(0.0, x0, load);
+    worst_gap = std::max(worst_gap, std::abs(p.cost - r.cost) / r.cost);
     REQUIRE(r.converged());
-    CHECK(std::abs(p.cost - r.cost) <= 1e-3 * r.cost);
+    CHECK(std::abs(p.cost - r.cost) <= 1e-4 * r.cost);  // measured 1.5e-5 at most
   }
-  std::printf("recovery cold starts: %d of %d solved, %.1f iterations on average\n", solved, cases,
-              total_iterations / static_cast<double>(cases));
+  std::printf("recovery cold starts: %d of %d solved, %.1f iterations on average, cost within %.1e of the converged\n", solved, cases,
+              total_iterations / static_cast<double>(cases), worst_gap);
   // Measured 24 of 24, 13.2 iterations on average; with the previous initial_penalty of 1000
   // and 4 inner iterations, 18 of 24 and 40.2.
   CHECK(solved >= 23);

@@ -86,8 +86,8 @@ struct LocalPlannerOptions {
   /// @brief Budgets of a cold start (the first call, after reset(), a time jump or a failure):
   ///        the multipliers start from zero then and need more outer iterations. It must end
   ///        solved, not truncated, since every warm start inherits it (with force and flow
-  ///        limits binding from the first step it takes 150 iterations); it happens once per
-  ///        new reference, within one MPC period.
+  ///        limits binding from the first step it takes 8-48 iterations in bench_mpc's
+  ///        recovery cases); it happens once per new reference, within one MPC period.
   int cold_start_max_iterations = 200;
   double cold_start_max_time = 20e-3;
   /// @brief Inner iterations between multiplier updates in a cold start (overrides
