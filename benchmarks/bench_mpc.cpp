@@ -18,6 +18,9 @@
 //   budget_ratio  mean time per solve / 33.3 ms (the paper's slowest rate, 30 Hz)
 //   solved        fraction of solves with status `solved`
 //   infeasible, max_iterations, max_time   fractions of solves that ended with those statuses
+//   no_feasible_input  fraction of solves whose plan has a stage the feasibility filter found
+//                 no input within the limits for (a load beyond the cylinders: no solve of such
+//                 a problem can converge);  solved_of_feasible  solved among the others
 //
 // BM_MpcRecovery/<case>/<variant>: constraint-active recovery (issue 10, item 4). The machine
 // starts off a rest-to-rest reference move, at rest, under a constant estimated load
@@ -231,6 +234,7 @@ void BM_MpcSolve(benchmark::State& state, const Scenario* s, excaplan::local::Lo
   wall.reserve(n);
   cpu.reserve(n);
   double iterations = 0.0, violation = 0.0, solved = 0.0, infeasible = 0.0, out_of_iterations = 0.0, out_of_time = 0.0;
+  double without_feasible_input = 0.0, solved_feasible = 0.0;
   std::size_t i = 0;
   for (auto _ : state) {
     const Sample& smp = s->samples[i];
@@ -244,6 +248,10 @@ void BM_MpcSolve(benchmark::State& state, const Scenario* s, excaplan::local::Lo
     infeasible += p.status == excaplan::solver::Status::infeasible ? 1.0 : 0.0;
     out_of_iterations += p.status == excaplan::solver::Status::max_iterations ? 1.0 : 0.0;
     out_of_time += p.status == excaplan::solver::Status::max_time ? 1.0 : 0.0;
+    if (p.infeasible_stages > 0)
+      without_feasible_input += 1.0;
+    else if (p.status == excaplan::solver::Status::solved)
+      solved_feasible += 1.0;
     benchmark::DoNotOptimize(p.states.back());
     if (++i == n) i = 0;  // a new pass starts cold: t goes back
   }
@@ -265,6 +273,8 @@ void BM_MpcSolve(benchmark::State& state, const Scenario* s, excaplan::local::Lo
   state.counters["infeasible"] = infeasible / solves;
   state.counters["max_iterations"] = out_of_iterations / solves;
   state.counters["max_time"] = out_of_time / solves;
+  state.counters["no_feasible_input"] = without_feasible_input / solves;
+  state.counters["solved_of_feasible"] = solved_feasible / std::max(1.0, solves - without_feasible_input);
 }
 
 
