@@ -46,7 +46,8 @@ EXCAPLAN_INLINE const LocalPlan& LocalPlanner::plan(double t, const Vector8d& x_
       problem_.shift_cache();
     }
   } else {
-    // The cold options first: reset() sets every penalty to their initial one.
+    // The cold options first: reset() sets every penalty to their initial one. Both option
+    // sets were validated by the constructor: set_options() cannot throw here.
     solver_.set_options(cold_options_);
     solver_.reset();
     for (int k = 0; k < n; ++k) initial_inputs_.col(k) = problem_.reference_acceleration(k);
