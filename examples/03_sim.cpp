@@ -4,12 +4,14 @@
 //
 //   excaplan_sim --scenario FILE --out DIR [--passes N|auto] [--backend ipopt|nlopt] [--log-every K]
 //                [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region] [--deterministic]
-//                [--flow-infeasible-reference]
+//                [--flow-infeasible-reference] [--payload-feedback]
 //
 // --mpc-budget-ms sets the local planner's wall-clock budget per solve (0: iterations only; the
 // default is LocalPlannerOptions::max_time);
 // --ideal-plant switches off friction, soil and payload (the nominal model is then exact);
 // --no-observer feeds zero instead of the disturbance estimate to the MPC and the controller;
+// --payload-feedback gives the MPC, the PID and the observer the plant's payload mass, as an
+// on-board weigher would, instead of leaving the soil's weight and inertia to the observer;
 // --deterministic drops every wall-clock limit (the MPC runs on its iteration budgets, the
 // global planner's NLPs without a time limit), so that a run is the same on a loaded machine;
 // --whole-region plans every pass over the whole dig region down to the target, as the paper's
@@ -62,7 +64,8 @@ int main(int argc, char** argv) {
   cli::program_name() = "excaplan_sim";
   std::string scenario_path, out_dir, backend_name = "ipopt";
   int passes = -1, log_every = 1;
-  bool ideal_plant = false, observer = true, whole_region = false, deterministic = false, flow_infeasible = false;
+  bool ideal_plant = false, observer = true, whole_region = false, deterministic = false, flow_infeasible = false,
+       payload_feedback = false;
   double budget_ms = -1.0;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -105,12 +108,14 @@ int main(int argc, char** argv) {
       deterministic = true;
     } else if (arg == "--flow-infeasible-reference") {
       flow_infeasible = true;
+    } else if (arg == "--payload-feedback") {
+      payload_feedback = true;
     } else if (arg == "--log-every") {
       log_every = integer(value());
     } else if (arg == "--help" || arg == "-h") {
       std::cout << "usage: excaplan_sim --scenario FILE --out DIR [--passes N|auto] [--backend ipopt|nlopt] "
                    "[--log-every K] [--mpc-budget-ms B] [--ideal-plant] [--no-observer] [--whole-region] [--deterministic] "
-                   "[--flow-infeasible-reference]\n";
+                   "[--flow-infeasible-reference] [--payload-feedback]\n";
       return 0;
     } else {
       cli::fail("unknown argument '" + arg + "'");
@@ -150,6 +155,7 @@ int main(int argc, char** argv) {
   options.loop.local.horizon = scenario.sim.horizon;
   options.loop.log_every = log_every;
   options.loop.use_observer = observer;
+  options.loop.payload_feedback = payload_feedback;
   options.pass_planning = !whole_region;
   if (scenario.max_wall_slope) options.goal.max_wall_slope = *scenario.max_wall_slope;
   if (deterministic) {

@@ -5,9 +5,11 @@
 //
 //   excaplan_sweep --count N --out DIR [--seed S] [--jobs J] [--shard K/M] [--passes P]
 //                  [--timeout SEC] [--backend ipopt|nlopt] [--mpc-budget-ms B]
-//                  [--layer-force-fraction F]
+//                  [--layer-force-fraction F] [--payload-feedback]
 //   excaplan_sweep --merge DIR... --out DIR
 //
+// --payload-feedback runs the workers as excaplan_sim --payload-feedback (the controller's model
+// carries the plant's payload).
 // --shard K/M runs the indices i < N with i % M == K − 1 (K from 1, as Slurm array ids), so M
 // array jobs cover 0 … N−1 once; --merge concatenates the shards' rows (same seed, no index
 // twice), copies their failed scenarios and recomputes the summary (naming missing indices).
@@ -263,6 +265,7 @@ struct WorkerSettings {
   std::string backend = "ipopt";
   double budget_ms = -1.0;
   double layer_force = -1.0;  // < 0: the default; 0: layers not limited by force
+  bool payload_feedback = false;
 };
 
 /// The worker: loads the scenario file as excaplan_sim does, runs it with excaplan_sim's
@@ -284,6 +287,7 @@ int run_worker(const std::string& scenario_path, const std::string& result_path,
     if (w.budget_ms >= 0.0) options.loop.local.max_time = 1e-3 * w.budget_ms;
     if (w.layer_force == 0.0) options.force_limited_layers = false;
     if (w.layer_force > 0.0) options.layer_force.force_fraction = w.layer_force;
+    options.loop.payload_feedback = w.payload_feedback;
     const ExcavationResult run = simulate_excavation(model, scenario.task, options);
     const ClosedLoopStats& st = run.stats;
     r["status"] = to_string(run.status);
@@ -497,7 +501,7 @@ std::uint64_t parse_seed(const std::string& text) {
 void usage(std::ostream& os) {
   os << "usage: excaplan_sweep --count N --out DIR [--seed S] [--jobs J] [--shard K/M] [--passes P]\n"
         "                      [--timeout SEC] [--backend ipopt|nlopt] [--mpc-budget-ms B]\n"
-        "                      [--layer-force-fraction F]\n"
+        "                      [--layer-force-fraction F] [--payload-feedback]\n"
         "       excaplan_sweep --merge DIR... --out DIR\n";
 }
 
@@ -537,6 +541,7 @@ int sweep(long count, std::uint64_t seed, int jobs, long shard_k, long shard_m, 
                                      work(i, ".row"), "--passes", std::to_string(w.passes), "--backend", w.backend};
     if (w.budget_ms >= 0.0) args.insert(args.end(), {"--mpc-budget-ms", number(w.budget_ms)});
     if (w.layer_force >= 0.0) args.insert(args.end(), {"--layer-force-fraction", number(w.layer_force)});
+    if (w.payload_feedback) args.push_back("--payload-feedback");
     std::vector<char*> argv;
     for (std::string& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -712,7 +717,7 @@ int main(int argc, char** argv) {
   double timeout_s = 900.0, budget_ms = -1.0, layer_force = -1.0;
   std::string out_dir, backend = "ipopt", worker_scenario, worker_result;
   std::vector<std::string> merge_dirs;
-  bool merging = false, have_count = false;
+  bool merging = false, have_count = false, payload_feedback = false;
   std::set<std::string> given;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -741,6 +746,8 @@ int main(int argc, char** argv) {
     } else if (arg == "--layer-force-fraction") {  // 0: layers not limited by the soil's force
       layer_force = non_negative_number(arg, value(), false);
       if (layer_force > 1.0) cli::fail("--layer-force-fraction takes a fraction in [0, 1] (0: off), not " + number(layer_force));
+    } else if (arg == "--payload-feedback") {
+      payload_feedback = true;
     } else if (arg == "--shard") {
       const std::string text = value();
       const std::size_t slash = text.find('/');
@@ -776,6 +783,7 @@ int main(int argc, char** argv) {
   w.backend = backend;
   w.budget_ms = budget_ms;
   w.layer_force = layer_force;
+  w.payload_feedback = payload_feedback;
   if (!worker_scenario.empty() || !worker_result.empty()) {
     if (worker_scenario.empty() || worker_result.empty()) cli::fail("--worker-scenario and --worker-result go together");
     return run_worker(worker_scenario, worker_result, w);
@@ -783,7 +791,7 @@ int main(int argc, char** argv) {
   if (out_dir.empty()) cli::fail("--out DIR is required");
   if (merging) {
     for (const char* o : {"--count", "--seed", "--jobs", "--shard", "--passes", "--timeout", "--backend", "--mpc-budget-ms",
-                          "--layer-force-fraction"})
+                          "--layer-force-fraction", "--payload-feedback"})
       if (given.count(o)) cli::fail(std::string("--merge takes only --out, not ") + o);
     for (const std::string& d : merge_dirs)
       if (cli::as_prefix(d) == cli::as_prefix(out_dir)) cli::fail("--merge: the output directory is one of the inputs");

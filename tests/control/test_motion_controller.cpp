@@ -362,6 +362,12 @@ TEST_CASE("MotionController: non-finite input holds and reports, never throws", 
   in = input(t, plant.measured_state(), u_applied);
   in.u_applied(1) = nan;
   expect_hold(in, "NaN applied input (the observer needs it)");
+  in = input(t, plant.measured_state(), u_applied);
+  in.payload_mass = -1.0;
+  expect_hold(in, "negative payload");
+  in.payload_mass = nan;
+  expect_hold(in, "NaN payload");
+  CHECK_THROWS_AS(mc.reset(in), excaplan::invalid_argument);
 
   // A valid sample again: back to tracking, the observer advanced over the gap.
   t += 4 * o.dt;
@@ -369,6 +375,78 @@ TEST_CASE("MotionController: non-finite input holds and reports, never throws", 
   CHECK(s == ControllerStatus::ok);
   CHECK(finite(out));
   CHECK(mc.observer().status() == ObserverStatus::ok);
+}
+
+TEST_CASE("MotionController given the payload models it: the observer no longer sees it", "[motion_controller]") {
+  // A full bucket swung and lifted in the air, on a plant with nothing but the payload (no
+  // friction, soil or pump limits). Told the payload, the controller's model is the plant's, so
+  // the observer's estimate stays near zero; told nothing (the paper's nominal model), the
+  // observer must carry the payload's weight, which at rest is G(q, 0) − G(q, m), computed here
+  // from the joint dynamics directly.
+  const Model& m = default_model();
+  // A carry: the bucket curled full (theta_full) while it swings and lifts.
+  const CylinderBlend move{{lengths_at(m, 5.5, 1.5, 2.9, 0.0), lengths_at(m, 6.5, 2.5, 2.9, 0.5),
+                            lengths_at(m, 6.0, 3.0, 2.9, 1.0)},
+                           {3.0, 3.0}};
+  const auto ref = local::make_function_reference(move);
+  PlantOptions po;
+  po.friction = po.soil = po.terrain_cut = po.pump_limits = false;
+  const double volume = 1.2;  // m^3, about a full bucket
+  MotionControllerOptions o;
+  o.local.max_time = 0.0;
+  struct Run {
+    double tip_rms = 0.0, max_estimate_after_warmup = 0.0;
+    Eigen::Vector4d final_estimate = Eigen::Vector4d::Zero();
+    Eigen::Vector4d final_q = Eigen::Vector4d::Zero();
+    double payload = 0.0;
+    int not_ok = 0;
+  };
+  const auto run = [&](bool told) {
+    Plant plant(m, po, m.joint_angles(move(0.0).q));
+    plant.set_payload_volume(volume);
+    MotionController mc(m, o);
+    mc.set_reference(ref);
+    Run r;
+    r.payload = plant.payload_mass();
+    ControllerInput in = input(plant.time(), plant.measured_state(), Eigen::Vector4d::Zero());
+    in.payload_mass = told ? r.payload : 0.0;
+    mc.reset(in);
+    ControllerOutput out;
+    double tip_sum = 0.0;
+    long samples = 0;
+    const double t_end = plant.time() + move.end_time() + 1.5;
+    while (plant.time() < t_end) {
+      in.t = plant.time();
+      in.q_theta = plant.measured_state().head<4>();
+      in.qdot_theta = plant.measured_state().tail<4>();
+      if (mc.update(in, out) != ControllerStatus::ok) ++r.not_ok;
+      if (in.t >= 0.5) r.max_estimate_after_warmup = std::max(r.max_estimate_after_warmup, out.disturbance_estimate.norm());
+      const Eigen::Vector3d tip_ref = tip_position_base(m.geometry(), m.joint_angles(ref.evaluate(in.t).q));
+      tip_sum += (tip_position_base(m.geometry(), in.q_theta) - tip_ref).squaredNorm();
+      ++samples;
+      in.u_applied = plant.step(out.u).actuator_force();
+    }
+    r.tip_rms = std::sqrt(tip_sum / double(samples));
+    r.final_estimate = out.disturbance_estimate;
+    r.final_q = plant.state().head<4>();
+    return r;
+  };
+  const Run told = run(true), nominal = run(false);
+  REQUIRE(told.payload > 1000.0);
+  const Eigen::Vector4d weight =
+      m.joint_dynamics().gravity(nominal.final_q, 0.0) - m.joint_dynamics().gravity(nominal.final_q, nominal.payload);
+  INFO("payload " << told.payload << " kg; told: tip RMS " << told.tip_rms << " m, largest |Delta_hat| "
+                  << told.max_estimate_after_warmup << "; nominal: tip RMS " << nominal.tip_rms << " m, final Delta_hat "
+                  << nominal.final_estimate.transpose() << " against the weight " << weight.transpose());
+  CHECK(told.not_ok == 0);
+  CHECK(nominal.not_ok == 0);
+  // Nominal: at rest the estimate is the payload's weight to 2 %.
+  CHECK((nominal.final_estimate - weight).norm() <= 0.02 * weight.norm());
+  // Told: the plant is the model, and what is left for the observer is round-off and the
+  // integration error (measured 2e-8 of that weight).
+  CHECK(told.max_estimate_after_warmup <= 1e-5 * weight.norm());
+  // With the payload's inertia in the model, the tip follows closer (measured 0.4 against 5.2 mm).
+  CHECK(told.tip_rms <= 0.25 * nominal.tip_rms);
 }
 
 TEST_CASE("MotionController: options are validated at construction", "[motion_controller]") {

@@ -20,6 +20,7 @@
 ///
 /// One update() does, in this order:
 ///  1. the observer step to the new sample: MomentumObserver::update(q, qdot, u_applied, dt)
+///     (every component's model carries in.payload_mass)
 ///     with in.u_applied the actuator force over the period that just ended (skipped by the
 ///     first call after construction or reset(): the observer starts at that sample);
 ///  2. Delta_hat = observer estimate (zero without `use_observer`);
@@ -39,9 +40,10 @@
 /// and the PID integrate over `dt`, and the MPC is scheduled by counting calls; in.t is the
 /// planner's clock (the reference's time, and the interpolator's).
 ///
-/// Invalid input. A non-finite t, q or qdot (or u_applied, when the observer needs it) returns
-/// ControllerStatus::invalid_input without touching the observer, the PID or the planner: out.u
-/// is the holding force at the last valid pose, J_theta^{-T} (G(q) − Delta_hat) (clamped to
+/// Invalid input. A non-finite t, q or qdot (or u_applied, when the observer needs it), or a
+/// negative or non-finite payload_mass, returns ControllerStatus::invalid_input without
+/// touching the observer, the PID or the planner: out.u is the holding force at the last valid
+/// pose and payload, J_theta^{-T} (G(q) − Delta_hat) (clamped to
 /// the force limits when the PID saturates), or zero if no valid sample was seen since reset;
 /// every output is finite. The next valid call advances the observer over the whole gap, and
 /// an MPC call that fell due during the gap runs then.
@@ -88,6 +90,11 @@ struct ControllerInput {
   /// the observer needs. The command is a fallback that makes the observer read a flow-starved
   /// pump as a load. Ignored by the first call after reset().
   Eigen::Vector4d u_applied = Eigen::Vector4d::Zero();
+  /// Soil in the bucket, kg, as the machine estimates it (an on-board payload weigher, the dig
+  /// plan's volume): the observer, the MPC and the PID then model its weight and inertia.
+  /// 0, the paper's nominal model, leaves the whole payload to the observer as a disturbance.
+  /// Finite and >= 0.
+  double payload_mass = 0.0;
 };
 
 /// @brief What update() decided.
@@ -178,7 +185,8 @@ class MotionController {
 
   bool valid(const ControllerInput& in, bool needs_u) const noexcept;
   void start(const ControllerInput& in) noexcept;  // reset() on an input known to be finite
-  Eigen::Vector4d holding_force(const Eigen::Vector4d& q, const Eigen::Vector4d& delta_hat) const noexcept;
+  Eigen::Vector4d holding_force(const Eigen::Vector4d& q, const Eigen::Vector4d& delta_hat,
+                                double payload_mass) const noexcept;
 
   const Model* model_;
   Options options_;
@@ -201,6 +209,7 @@ class MotionController {
   bool has_plan_ = false;       // the planner returned a plan since reset
   bool has_valid_ = false;      // a valid sample since reset
   Eigen::Vector4d q_valid_ = Eigen::Vector4d::Zero();  // the last valid sample's pose
+  double payload_valid_ = 0.0;                          // and its payload estimate
   Eigen::Matrix<double, 8, 1> x_L_valid_ = Eigen::Matrix<double, 8, 1>::Zero();
 };
 

@@ -49,18 +49,19 @@ EXCAPLAN_INLINE void MotionController::set_reference(const GlobalTrajectory& tra
 }
 
 EXCAPLAN_INLINE void MotionController::reset(const ControllerInput& in) {
-  if (!valid(in, false)) detail::raise("MotionController::reset: t, q_theta and qdot_theta must be finite");
+  if (!valid(in, false))
+    detail::raise("MotionController::reset: t, q_theta and qdot_theta must be finite, payload_mass finite and >= 0");
   start(in);
 }
 
 EXCAPLAN_INLINE bool MotionController::valid(const ControllerInput& in, bool needs_u) const noexcept {
   return std::isfinite(in.t) && detail::all_finite(in.q_theta) && detail::all_finite(in.qdot_theta) &&
-         (!needs_u || detail::all_finite(in.u_applied));
+         std::isfinite(in.payload_mass) && in.payload_mass >= 0.0 && (!needs_u || detail::all_finite(in.u_applied));
 }
 
 EXCAPLAN_INLINE void MotionController::start(const ControllerInput& in) noexcept {
   // Finite input (checked by the callers): MomentumObserver::reset cannot throw.
-  observer_.reset(in.q_theta, in.qdot_theta);
+  observer_.reset(in.q_theta, in.qdot_theta, in.payload_mass);
   pid_.reset();
   planner_.reset();
   interpolator_.clear();
@@ -72,15 +73,17 @@ EXCAPLAN_INLINE void MotionController::start(const ControllerInput& in) noexcept
   has_plan_ = false;
   has_valid_ = true;
   q_valid_ = in.q_theta;
+  payload_valid_ = in.payload_mass;
   const LinkageState<double> ls = model_->linkage().evaluate_angles(in.q_theta);
   x_L_valid_ << ls.q_L, ls.dL_dtheta.cwiseProduct(in.qdot_theta);
 }
 
 EXCAPLAN_INLINE Eigen::Vector4d MotionController::holding_force(const Eigen::Vector4d& q,
-                                                               const Eigen::Vector4d& delta_hat) const noexcept {
+                                                               const Eigen::Vector4d& delta_hat,
+                                                               double payload_mass) const noexcept {
   // J_theta^T u = G − Delta_hat at rest; J_theta is diagonal.
   const Eigen::Vector4d J = model_->linkage().evaluate_angles(q).dL_dtheta;
-  Eigen::Vector4d u = (model_->joint_dynamics().gravity(q) - delta_hat).cwiseQuotient(J);
+  Eigen::Vector4d u = (model_->joint_dynamics().gravity(q, payload_mass) - delta_hat).cwiseQuotient(J);
   if (!detail::all_finite(u)) u.setZero();
   const Limits& lim = model_->limits();
   if (options_.controller.saturate) u = u.cwiseMax(lim.force_min).cwiseMin(lim.force_max);
@@ -98,7 +101,7 @@ EXCAPLAN_INLINE ControllerStatus MotionController::update(const ControllerInput&
     }
     const Eigen::Vector4d dh = options_.use_observer ? observer_.estimate() : Eigen::Vector4d::Zero();
     out.disturbance_estimate = dh;
-    out.u = has_valid_ ? holding_force(q_valid_, dh) : Eigen::Vector4d::Zero();
+    out.u = has_valid_ ? holding_force(q_valid_, dh, payload_valid_) : Eigen::Vector4d::Zero();
     out.reference.q = q_valid_;
     out.reference.qdot.setZero();
     out.reference.qddot.setZero();
@@ -110,7 +113,9 @@ EXCAPLAN_INLINE ControllerStatus MotionController::update(const ControllerInput&
   if (!started_) start(in);
 
   // 1. The observer to this sample, with the command applied since the previous one.
-  if (observer_pending_) observer_.update(in.q_theta, in.qdot_theta, in.u_applied, options_.dt * double(skipped_ + 1));
+  const double payload = in.payload_mass;
+  if (observer_pending_)
+    observer_.update(in.q_theta, in.qdot_theta, in.u_applied, options_.dt * double(skipped_ + 1), payload);
   observer_pending_ = true;
   skipped_ = 0;
 
@@ -127,7 +132,7 @@ EXCAPLAN_INLINE ControllerStatus MotionController::update(const ControllerInput&
   if (mpc_due_) {
     mpc_due_ = false;
     const Eigen::Vector4d dh_L = ls.dtheta_dL().cwiseProduct(dh);  // Delta_hat_L = J_L^T Delta_hat
-    const local::LocalPlan& p = planner_.plan(in.t, x_L, dh_L);
+    const local::LocalPlan& p = planner_.plan(in.t, x_L, dh_L, payload);
     has_plan_ = true;
     out.replanned = true;
     out.mpc_solve_time = p.solve_time;
@@ -153,7 +158,7 @@ EXCAPLAN_INLINE ControllerStatus MotionController::update(const ControllerInput&
   }
 
   // 5. FL-PID.
-  const ControlOutput c = pid_.compute(q, qd, ref, dh, options_.dt);
+  const ControlOutput c = pid_.compute(q, qd, ref, dh, options_.dt, payload);
   out.u = c.u;
   out.disturbance_estimate = dh;
   out.x_L = x_L;
@@ -163,6 +168,7 @@ EXCAPLAN_INLINE ControllerStatus MotionController::update(const ControllerInput&
   ++calls_;
   has_valid_ = true;
   q_valid_ = q;
+  payload_valid_ = payload;
   x_L_valid_ = x_L;
   if (holding) return ControllerStatus::holding;
   return unusable ? ControllerStatus::replanned_unusable : ControllerStatus::ok;

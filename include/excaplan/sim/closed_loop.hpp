@@ -4,15 +4,16 @@
 ///        local MPC every dt_mpc → FL-PID at the plant rate → plant with friction, FEE soil and
 ///        payload → momentum observer, whose estimate feeds both the MPC and the controller.
 ///
-/// Information flow is the paper's: the MPC, the controller and the observer use the nominal
-/// model (no payload) and the measured state only; the plant's disturbances reach them solely
-/// through the observer's estimate.
+/// Information flow is the paper's by default: the MPC, the controller and the observer use the
+/// nominal model (no payload) and the measured state only; the plant's disturbances reach them
+/// solely through the observer's estimate. With `payload_feedback` their model carries the
+/// plant's payload, as an on-board payload weigher would report it.
 ///
-/// The disturbance the observer should estimate is everything the nominal model misses:
-/// Delta_nominal = M_0 qddot + h_0 − J_theta^T u, with qddot the plant's true acceleration and
-/// M_0, h_0 the payload-free model. It equals the plant's logged Delta (friction, soil, end stops,
-/// injected loads) plus the payload's weight and inertia, and is what `ClosedLoopSample::d`
-/// reports.
+/// The disturbance the observer should estimate is everything the controller's model misses:
+/// Delta_nominal = M_m qddot + h_m − J_theta^T u, with qddot the plant's true acceleration and
+/// M_m, h_m the model with the payload the controller is given (0 by default). It equals the
+/// plant's logged Delta (friction, soil, end stops, injected loads), plus the payload's weight
+/// and inertia when the controller is not given it, and is what `ClosedLoopSample::d` reports.
 ///
 /// The controller side (observer, MPC, FL-PID and the coordinate changes between them) is one
 /// MotionController (control/motion_controller.hpp), called once per plant step with the
@@ -47,6 +48,10 @@ struct ClosedLoopOptions {
   FeedbackLinearizingPidOptions controller{};
   /// Feed the observer's estimate to the MPC and the controller (false: both see zero).
   bool use_observer = true;
+  /// Give the controller the plant's payload mass (ControllerInput::payload_mass), as an
+  /// on-board weigher would: the MPC, the PID and the observer then model the soil's weight and
+  /// inertia instead of leaving them to the observer (false: the paper's payload-free model).
+  bool payload_feedback = false;
   /// Observer error statistics skip this initial transient, s.
   double observer_warmup = 0.5;
   /// Keep one log sample every this many plant steps (1: every step).
@@ -188,10 +193,11 @@ class ClosedLoop {
  private:
   static Options checked(const Options& o);
 
-  /// Delta w.r.t. the payload-free model over the step just taken, from the true state at its
-  /// start (file comment): the plant's Delta plus M_0 qddot + h_0 − (M_p qddot + h_p).
-  Eigen::Vector4d nominal_disturbance(const Vector8d& x, const DisturbanceLog& truth,
-                                      const Eigen::Vector4d& u) const noexcept;
+  /// Delta w.r.t. the controller's model (payload `model_payload`) over the step just taken,
+  /// from the true state at its start (file comment): the plant's Delta plus
+  /// M_m qddot + h_m − (M_p qddot + h_p).
+  Eigen::Vector4d nominal_disturbance(const Vector8d& x, const DisturbanceLog& truth, const Eigen::Vector4d& u,
+                                      double model_payload) const noexcept;
 
   const Model* model_;
   Plant* plant_;

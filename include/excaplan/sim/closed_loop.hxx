@@ -121,6 +121,7 @@ EXCAPLAN_INLINE void ClosedLoop::restart(double t) {
   in.t = t;
   in.q_theta = x.head<4>();
   in.qdot_theta = x.tail<4>();
+  in.payload_mass = options_.payload_feedback ? plant_->payload_mass() : 0.0;
   controller_.reset(in);
   u_applied_.setZero();
   t_ = t;
@@ -147,6 +148,7 @@ EXCAPLAN_INLINE bool ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
     in.q_theta = measured.head<4>();
     in.qdot_theta = measured.tail<4>();
     in.u_applied = u_applied_;
+    in.payload_mass = options_.payload_feedback ? plant_->payload_mass() : 0.0;
     controller_.update(in, out);
     const Vector8d& x_L = out.x_L;
     const Eigen::Vector4d& dh = out.disturbance_estimate;
@@ -183,7 +185,7 @@ EXCAPLAN_INLINE bool ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
     }
     if (!r.ok()) ++stats.plant_failures;
     const DisturbanceLog& truth = plant_->true_disturbance();
-    const Eigen::Vector4d d = nominal_disturbance(x_true, truth, r.u_applied);
+    const Eigen::Vector4d d = nominal_disturbance(x_true, truth, r.u_applied, in.payload_mass);
 
     // Statistics against the global reference and the true disturbance.
     const local::ReferencePoint g = reference_->evaluate(t_);
@@ -263,14 +265,15 @@ EXCAPLAN_INLINE MotionControllerOptions ClosedLoop::controller_options(const Opt
 }
 
 EXCAPLAN_INLINE Eigen::Vector4d ClosedLoop::nominal_disturbance(const Vector8d& x, const DisturbanceLog& truth,
-                                                                const Eigen::Vector4d& u) const noexcept {
-  if (truth.payload_mass <= 0.0) return truth.total;
+                                                                const Eigen::Vector4d& u,
+                                                                double model_payload) const noexcept {
+  if (truth.payload_mass == model_payload) return truth.total;
   const Eigen::Vector4d q = x.head<4>(), qd = x.tail<4>();
   const JointDynamics& dyn = model_->joint_dynamics();
   const Eigen::Vector4d Jt_u = model_->linkage().evaluate_angles(q).dL_dtheta.cwiseProduct(u);
   const MassMatrixDerivatives<double> dp = dyn.mass_matrix_derivatives(q, truth.payload_mass);
   const Eigen::Vector4d qdd = dp.M.ldlt().solve(Jt_u + truth.total - JointDynamics::nonlinear_effects_from(dp, qd));
-  const MassMatrixDerivatives<double> d0 = dyn.mass_matrix_derivatives(q, 0.0);
+  const MassMatrixDerivatives<double> d0 = dyn.mass_matrix_derivatives(q, model_payload);
   return d0.M * qdd + JointDynamics::nonlinear_effects_from(d0, qd) - Jt_u;
 }
 
