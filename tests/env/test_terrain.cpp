@@ -5,7 +5,9 @@
 #include <catch2/catch.hpp>
 #include <unsupported/Eigen/AutoDiff>
 
+#include <algorithm>
 #include <array>
+#include <cstdint>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -93,6 +95,79 @@ TEST_CASE("Polynomial validation and roots", "[polynomial]") {
   CHECK(p.real_roots(-2.0, 10.0).size() == 3);
   CHECK(Polynomial{1.0, 0.0, 1.0}.real_roots(-5.0, 5.0).empty());
   CHECK(Polynomial{2.0}.real_roots(-5.0, 5.0).empty());
+}
+
+TEST_CASE("Polynomial::real_roots finds the roots a polynomial was built from", "[polynomial]") {
+  // Products of (x − r) and of (x² − 2 Re(z) x + |z|²) with drawn roots, expanded here, and
+  // their real roots inside [lo, hi] against the drawn ones; a double root too.
+  std::uint64_t state = 12345;
+  const auto uniform = [&](double lo, double hi) {
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    return lo + (hi - lo) * double(state >> 11) * (1.0 / 9007199254740992.0);
+  };
+  const auto times = [](const std::vector<double>& p, const std::vector<double>& f) {
+    std::vector<double> out(p.size() + f.size() - 1, 0.0);
+    for (std::size_t i = 0; i < p.size(); ++i)
+      for (std::size_t j = 0; j < f.size(); ++j) out[i + j] += p[i] * f[j];
+    return out;
+  };
+  const auto polynomial = [](const std::vector<double>& c) {
+    return Polynomial(Eigen::Map<const Eigen::VectorXd>(c.data(), Eigen::Index(c.size())));
+  };
+  const double lo = 3.0, hi = 11.0;
+  const auto check_roots = [&](const std::vector<double>& c, const std::vector<double>& inside) {
+    const Polynomial p = polynomial(c);
+    const std::vector<double> found = p.real_roots(lo, hi);
+    REQUIRE(found.size() == inside.size());
+    for (std::size_t i = 0; i < inside.size(); ++i) {
+      // A backward-stable finder moves a simple root by about eps sum|c_k r^k| / |p'(r)|, the
+      // root's condition in the coefficients (clustered roots of degree 10 reach 1e-8).
+      const double r = inside[i];
+      double magnitude = 0.0;
+      for (std::size_t k = c.size(); k-- > 0;) magnitude = magnitude * r + std::abs(c[k]);
+      const double condition = magnitude / std::abs(p.derivative(r));
+      INFO("root " << r << ", condition " << condition);
+      CHECK(std::abs(found[i] - r) <= 100.0 * 2.2e-16 * condition + 1e-13 * r);
+    }
+  };
+  for (int trial = 0; trial < 200; ++trial) {
+    const int real_count = 1 + trial % 6, pair_count = trial % 3;
+    std::vector<double> c{uniform(0.5, 2.0) * (trial % 2 ? 1.0 : -1.0)}, expected;
+    for (int i = 0; i < real_count; ++i) {
+      // Roots at least 0.05 apart, some outside [lo, hi].
+      double r = 0.0;
+      bool apart = false;
+      while (!apart) {
+        r = uniform(1.0, 13.0);
+        apart = std::all_of(expected.begin(), expected.end(), [&](double e) { return std::abs(e - r) > 0.05; });
+      }
+      expected.push_back(r);
+      c = times(c, {-r, 1.0});
+    }
+    for (int i = 0; i < pair_count; ++i) {
+      const double re = uniform(2.0, 12.0), im = uniform(0.3, 3.0);
+      c = times(c, {re * re + im * im, -2.0 * re, 1.0});
+    }
+    std::sort(expected.begin(), expected.end());
+    std::vector<double> inside;
+    for (double r : expected)
+      if (r >= lo + 1e-6 && r <= hi - 1e-6) inside.push_back(r);
+    INFO("trial " << trial << ": degree " << c.size() - 1);
+    check_roots(c, inside);
+  }
+  // (x − 4)² (x − 7): the double root within sqrt(eps) relative, reported once or twice.
+  const std::vector<double> d = polynomial(times(times({-4.0, 1.0}, {-4.0, 1.0}), {-7.0, 1.0})).real_roots(lo, hi);
+  REQUIRE(d.size() >= 2);
+  REQUIRE(d.size() <= 3);
+  CHECK(d.front() == Approx(4.0).epsilon(1e-6));
+  CHECK(d.back() == Approx(7.0).epsilon(1e-12));
+  // Degree 12, all its roots real and inside the interval (Wilkinson's kind: condition ~1e10).
+  std::vector<double> wide{1.0}, wide_roots;
+  for (int i = 0; i < 12; ++i) {
+    wide_roots.push_back(3.5 + 0.6 * i);
+    wide = times(wide, {-wide_roots.back(), 1.0});
+  }
+  check_roots(wide, wide_roots);
 }
 
 TEST_CASE("Terrain accepts the shipped scenarios and a target touching the surface", "[terrain]") {

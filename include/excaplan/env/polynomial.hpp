@@ -91,8 +91,8 @@ class Polynomial {
   /// @brief The difference p − q.
   friend Polynomial operator-(const Polynomial& p, const Polynomial& q);
 
-  /// @brief The real roots of p in [lo, hi], ascending (eigenvalues of the companion matrix
-  ///        of p in the variable scaled to [−1, 1], polished by Newton steps). Roots of
+  /// @brief The real roots of p in [lo, hi], ascending (all roots of p in the variable scaled
+  ///        to [−1, 1] by the Aberth–Ehrlich iteration, polished by Newton steps). Roots of
   ///        multiplicity m are found with accuracy ~eps^(1/m) and may be reported once or m
   ///        times. The zero polynomial has no reported roots.
   std::vector<double> real_roots(double lo, double hi) const;
@@ -109,7 +109,7 @@ class Polynomial {
   double polish(double x) const;
 
   // Roots of q(u) = p(c + h u), c and h centring [lo, hi] on [−1, 1]: better conditioned
-  // than the companion matrix of p itself for x far from 0.
+  // than p itself for x far from 0.
   std::vector<std::complex<double>> complex_roots_scaled(double lo, double hi) const;
 
   Eigen::VectorXd a_;

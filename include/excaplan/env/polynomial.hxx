@@ -4,8 +4,6 @@
 ///        src/env/polynomial.cpp into excaplan::compiled otherwise).
 #include "excaplan/env/polynomial.hpp"
 
-#include <Eigen/Eigenvalues>
-
 #include <algorithm>
 #include <cmath>
 #include <complex>
@@ -31,6 +29,56 @@ EXCAPLAN_INLINE void validate_coefficients(const Eigen::VectorXd& c, const std::
     if (!std::isfinite(c(k)))
       raise(name + " has a non-finite coefficient (a_" + std::to_string(k) + " = " +
             format_number(c(k)) + ")");
+}
+
+// All complex roots of sum_i c_i u^i (c_m != 0) by the Aberth–Ehrlich iteration: Newton steps
+// on every root at once, each deflated by the others (cubic convergence for simple roots).
+// A root stops moving once p(z) is within a few roundoffs of the sum of |c_i z^i|, the most
+// any root of the polynomial can achieve in double. It replaces the companion matrix's
+// eigenvalues, which cost a header-only user several seconds to compile (docs/build-time.md).
+EXCAPLAN_INLINE std::vector<std::complex<double>> aberth_roots(const Eigen::VectorXd& c) {
+  using C = std::complex<double>;
+  const Eigen::Index m = c.size() - 1;
+  std::vector<C> z(static_cast<std::size_t>(m));
+  std::vector<bool> done(static_cast<std::size_t>(m), false);
+  // Start on a circle of the Fujiwara bound's radius, turned off the real axis so that no two
+  // starts are conjugates of each other.
+  double radius = 0.0;
+  for (Eigen::Index i = 0; i < m; ++i)
+    radius = std::max(radius, std::pow(std::abs(c(i) / c(m)), 1.0 / double(m - i)));
+  radius = radius > 0.0 ? 2.0 * radius : 1.0;
+  const double pi = 3.14159265358979323846;
+  for (Eigen::Index k = 0; k < m; ++k)
+    z[std::size_t(k)] = std::polar(radius, 2.0 * pi * double(k) / double(m) + 0.4);
+  constexpr double eps = 2.220446049250313e-16;
+  for (int iteration = 0; iteration < 500; ++iteration) {
+    bool moving = false;
+    for (std::size_t k = 0; k < z.size(); ++k) {
+      if (done[k]) continue;
+      C p = c(m), dp = 0.0;
+      double bound = std::abs(c(m));
+      const double r = std::abs(z[k]);
+      for (Eigen::Index i = m - 1; i >= 0; --i) {
+        dp = dp * z[k] + p;
+        p = p * z[k] + c(i);
+        bound = bound * r + std::abs(c(i));
+      }
+      if (std::abs(p) <= 4.0 * eps * bound) {
+        done[k] = true;
+        continue;
+      }
+      C s = 0.0;
+      for (std::size_t j = 0; j < z.size(); ++j)
+        if (j != k) s += 1.0 / (z[k] - z[j]);
+      const C denominator = dp - p * s;
+      // A zero denominator is a saddle of the deflated Newton map: step off it.
+      const C w = std::abs(denominator) > 0.0 ? p / denominator : C(eps * (1.0 + r), eps * (1.0 + r));
+      z[k] -= w;
+      moving = true;
+    }
+    if (!moving) break;
+  }
+  return z;
 }
 
 }  // namespace detail
@@ -117,13 +165,7 @@ EXCAPLAN_INLINE std::vector<std::complex<double>> Polynomial::complex_roots_scal
   while (m > 0 && std::abs(q(m)) <= 1e-14 * scale) --m;
   std::vector<std::complex<double>> out;
   if (m == 0 || !(scale > 0.0)) return out;
-  Eigen::MatrixXd companion = Eigen::MatrixXd::Zero(m, m);
-  for (Eigen::Index i = 1; i < m; ++i) companion(i, i - 1) = 1.0;
-  for (Eigen::Index i = 0; i < m; ++i) companion(i, m - 1) = -q(i) / q(m);
-  Eigen::EigenSolver<Eigen::MatrixXd> es(companion, false);
-  if (es.info() != Eigen::Success) return out;
-  for (Eigen::Index i = 0; i < m; ++i) out.push_back(es.eigenvalues()(i));
-  return out;
+  return detail::aberth_roots(q.head(m + 1));
 }
 
 EXCAPLAN_INLINE Polynomial PolynomialFit::lowered(double tolerance) const {
