@@ -32,6 +32,14 @@ foreach(area IN LISTS _areas)
   target_link_libraries(${target} PRIVATE excaplan_project_deps Catch2::Catch2 excaplan_project_flags)
   if(area IN_LIST EXCAPLAN_TEST_COMPILE_AREAS)
     target_compile_options(${target} PRIVATE ${EXCAPLAN_TEST_COMPILE_OPTIONS})
+    # A test object has its own copies of the inline templates the library instantiates too
+    # (Eigen's, the model's), and the linker keeps the first copy it meets: the test's, built
+    # with these options. At -O0 the library would then run unoptimised code, 5-10 times
+    # slower. The library's objects go first, so its copies win (docs/build-time.md).
+    if(EXCAPLAN_USE_COMPILED AND EXCAPLAN_TEST_COMPILE_OPTIONS)
+      target_link_options(${target} PRIVATE
+        "LINKER:--whole-archive" "$<TARGET_FILE:excaplan_compiled>" "LINKER:--no-whole-archive")
+    endif()
   endif()
   target_compile_definitions(${target} PRIVATE
     EXCAPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" EXCAPLAN_BINARY_DIR="${PROJECT_BINARY_DIR}")
