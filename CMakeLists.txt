@@ -80,12 +80,11 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_G
   target_compile_options(excaplan_project_flags INTERFACE
     -Wno-array-bounds -Wno-stringop-overflow -Wno-maybe-uninitialized)
 endif()
-# Options for some test areas only, after the build type's: .ci/run compiles the areas whose
-# tests run little code (derivatives, identities, parsers) at -O0 in the sanitized build. The
-# areas that run closed loops stay optimised: their templates, instantiated at -O0 in the test,
-# would be the copies the linker keeps for the library too (docs/build-time.md).
+# Options for some test areas only, after the build type's: scripts/test.sh and .ci/run compile
+# the tests at -O0 against the optimised excaplan::compiled, which the tests link first so that
+# its copies of shared templates are the ones kept (docs/build-time.md).
 set(EXCAPLAN_TEST_COMPILE_OPTIONS "" CACHE STRING "Extra compile options of the test areas in EXCAPLAN_TEST_COMPILE_AREAS")
-set(EXCAPLAN_TEST_COMPILE_AREAS "" CACHE STRING "Test areas (tests/<area>) that get EXCAPLAN_TEST_COMPILE_OPTIONS")
+set(EXCAPLAN_TEST_COMPILE_AREAS "" CACHE STRING "Test areas (tests/<area>) that get EXCAPLAN_TEST_COMPILE_OPTIONS, or all")
 
 if(EXCAPLAN_SANITIZE)
   # UBSan without its alignment and null checks: under GCC those two instrument every memory

@@ -30,7 +30,7 @@ foreach(area IN LISTS _areas)
   add_executable(${target} ${_sources} $<TARGET_OBJECTS:excaplan_test_support>)
   target_include_directories(${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(${target} PRIVATE excaplan_project_deps Catch2::Catch2 excaplan_project_flags)
-  if(area IN_LIST EXCAPLAN_TEST_COMPILE_AREAS)
+  if(area IN_LIST EXCAPLAN_TEST_COMPILE_AREAS OR "all" IN_LIST EXCAPLAN_TEST_COMPILE_AREAS)
     target_compile_options(${target} PRIVATE ${EXCAPLAN_TEST_COMPILE_OPTIONS})
     # A test object has its own copies of the inline templates the library instantiates too
     # (Eigen's, the model's), and the linker keeps the first copy it meets: the test's, built
