@@ -98,36 +98,7 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
   ///         the widened stroke corners.
   FlMpcProblem(const CylinderDynamics& dynamics, const Limits& limits, int horizon, double dt,
                const MpcWeights& weights = MpcWeights{},
-               double flow_smoothing = PhysicalConstraints::kDefaultFlowSmoothing, double model_margin = 0.05)
-      : dyn_(&dynamics), constraints_(limits, flow_smoothing), n_(horizon), dt_(dt) {
-    if (horizon < 1) excaplan::detail::raise("FlMpcProblem: horizon must be >= 1");
-    if (!(std::isfinite(dt) && dt > 0.0)) excaplan::detail::raise("FlMpcProblem: dt must be > 0");
-    if (!(std::isfinite(model_margin) && model_margin >= 0.0))
-      excaplan::detail::raise("FlMpcProblem: model_margin must be >= 0");
-    set_weights(weights);
-    q_lo_ = limits.q_L_min();
-    q_hi_ = limits.q_L_max();
-    q_lo_.tail<3>().array() -= model_margin;
-    q_hi_.tail<3>().array() += model_margin;
-    // Every corner of the widened stroke box must give a finite model, or clamping is no guard.
-    for (int corner = 0; corner < 8; ++corner) {
-      Eigen::Vector4d q = q_lo_;
-      for (int j = 0; j < 3; ++j)
-        if ((corner >> j) & 1) q(1 + j) = q_hi_(1 + j);
-      q(0) = 0.0;
-      const Eigen::Vector4d u = dyn_->inverse_dynamics(q, Eigen::Vector4d::Constant(0.1), Eigen::Vector4d::Zero());
-      if (!excaplan::detail::all_finite(u))
-        excaplan::detail::raise("FlMpcProblem: the model is not finite at the strokes widened by model_margin");
-    }
-    const auto n = static_cast<std::size_t>(horizon);
-    x_ref_.assign(n + 1, Vx::Zero());
-    a_ref_.assign(n, Vu::Zero());
-    cache_.assign(n, JacobianCache{});
-    delta_.setZero();
-    x0_.setZero();
-    x0_.segment<3>(1) = 0.5 * (limits.cylinder_length_min + limits.cylinder_length_max);
-    set_initial_state(x0_);
-  }
+               double flow_smoothing = PhysicalConstraints::kDefaultFlowSmoothing, double model_margin = 0.05);
 
   // ---- data ------------------------------------------------------------------------------------
 
@@ -173,16 +144,10 @@ class FlMpcProblem : public solver::DdpTypes<8, 4, ConstraintIndex::stage_count,
   // ---- FL ----------------------------------------------------------------------------------------
 
   /// @brief u = FL(x, v) = h_L + M_L v - Delta_hat_L (model at the clamped q_L).
-  Vu feedback_linearization(const Vx& x, const Vu& v) const noexcept {
-    return dyn_->inverse_dynamics(clamped(x.head<4>()), Eigen::Vector4d(x.tail<4>()), v, payload_) - delta_;
-  }
+  Vu feedback_linearization(const Vx& x, const Vu& v) const noexcept;
 
   /// @brief The affine form of FL at x: u = M v + h with M = M_L, h = h_L - Delta_hat_L.
-  void feedback_linearization_terms(const Vx& x, Eigen::Matrix4d& M, Vu& h) const noexcept {
-    const CylinderSpaceTerms<double> t = dyn_->terms(clamped(x.head<4>()), Eigen::Vector4d(x.tail<4>()), payload_);
-    M = t.M_L;
-    h = t.h_L - delta_;
-  }
+  void feedback_linearization_terms(const Vx& x, Eigen::Matrix4d& M, Vu& h) const noexcept;
 
   /// @brief q_L clamped to the widened strokes (the point where the model is evaluated).
   Eigen::Vector4d clamped(const Eigen::Vector4d& q) const noexcept {
