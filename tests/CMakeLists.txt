@@ -39,6 +39,10 @@ foreach(area IN LISTS _areas)
     if(EXCAPLAN_USE_COMPILED AND EXCAPLAN_TEST_COMPILE_OPTIONS)
       target_link_options(${target} PRIVATE
         "LINKER:--whole-archive" "$<TARGET_FILE:excaplan_compiled>" "LINKER:--no-whole-archive")
+    elseif(EXCAPLAN_TEST_COMPILE_OPTIONS AND NOT _warned_test_options)
+      set(_warned_test_options TRUE)
+      message(WARNING "EXCAPLAN_TEST_COMPILE_OPTIONS (${EXCAPLAN_TEST_COMPILE_OPTIONS}) without excaplan::compiled: "
+                      "the header-only tests compile the library with them too (at -O0 they run 5-10 times slower)")
     endif()
   endif()
   target_compile_definitions(${target} PRIVATE
