@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <complex>
+#include <limits>
 #include <sstream>
 #include <string>
 #include <utility>
@@ -47,10 +48,9 @@ EXCAPLAN_INLINE std::vector<std::complex<double>> aberth_roots(const Eigen::Vect
   for (Eigen::Index i = 0; i < m; ++i)
     radius = std::max(radius, std::pow(std::abs(c(i) / c(m)), 1.0 / double(m - i)));
   radius = radius > 0.0 ? 2.0 * radius : 1.0;
-  const double pi = 3.14159265358979323846;
   for (Eigen::Index k = 0; k < m; ++k)
-    z[std::size_t(k)] = std::polar(radius, 2.0 * pi * double(k) / double(m) + 0.4);
-  constexpr double eps = 2.220446049250313e-16;
+    z[std::size_t(k)] = std::polar(radius, 2.0 * M_PI * double(k) / double(m) + 0.4);
+  constexpr double eps = std::numeric_limits<double>::epsilon();
   for (int iteration = 0; iteration < 500; ++iteration) {
     bool moving = false;
     for (std::size_t k = 0; k < z.size(); ++k) {

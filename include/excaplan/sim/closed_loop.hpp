@@ -192,6 +192,8 @@ class ClosedLoop {
 
  private:
   static Options checked(const Options& o);
+  /// The payload mass the controller is given: the plant's with `payload_feedback`, else 0.
+  double controller_payload() const noexcept { return options_.payload_feedback ? plant_->payload_mass() : 0.0; }
 
   /// Delta w.r.t. the controller's model (payload `model_payload`) over the step just taken,
   /// from the true state at its start (file comment): the plant's Delta plus

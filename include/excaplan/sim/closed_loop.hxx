@@ -121,7 +121,7 @@ EXCAPLAN_INLINE void ClosedLoop::restart(double t) {
   in.t = t;
   in.q_theta = x.head<4>();
   in.qdot_theta = x.tail<4>();
-  in.payload_mass = options_.payload_feedback ? plant_->payload_mass() : 0.0;
+  in.payload_mass = controller_payload();
   controller_.reset(in);
   u_applied_.setZero();
   t_ = t;
@@ -148,7 +148,7 @@ EXCAPLAN_INLINE bool ClosedLoop::run(double t_end, ClosedLoopStats& stats, std::
     in.q_theta = measured.head<4>();
     in.qdot_theta = measured.tail<4>();
     in.u_applied = u_applied_;
-    in.payload_mass = options_.payload_feedback ? plant_->payload_mass() : 0.0;
+    in.payload_mass = controller_payload();
     controller_.update(in, out);
     const Vector8d& x_L = out.x_L;
     const Eigen::Vector4d& dh = out.disturbance_estimate;
