@@ -1,6 +1,7 @@
 // model/ cannot reach the plant's data: MachineParameters has no friction or soil member, no
 // model/ header declares (or includes a header that declares) the Friction or Soil types, and
-// no model/ file includes anything from outside model/ but common.hpp and config.hpp. Planners
+// no model/ file includes anything from outside model/ but common.hpp, config.hpp and the
+// linear algebra of detail/ (which itself includes no more than common.hpp). Planners
 // and the observer take a Model, so what a Model cannot reach they cannot see
 // (docs/plant.md, What the plant knows).
 //
@@ -73,13 +74,17 @@ TEST_CASE("model/: MachineParameters has no soil or friction, and no model/ head
   CHECK(std::is_same_v<excaplan::Friction, layering_probe::Friction>);
 }
 
-TEST_CASE("model/ includes nothing from outside model/ but common.hpp and config.hpp", "[model][layering]") {
+TEST_CASE("model/ includes nothing from outside model/ but common.hpp, config.hpp and detail/", "[model][layering]") {
   namespace fs = std::filesystem;
-  const fs::path dir = fs::path(EXCAPLAN_SOURCE_DIR) / "include" / "excaplan" / "model";
+  const fs::path root = fs::path(EXCAPLAN_SOURCE_DIR) / "include" / "excaplan";
   const std::string marker = "#include \"excaplan/";
   int files = 0, includes = 0;
   std::vector<std::string> outside;
-  for (const fs::directory_entry& e : fs::directory_iterator(dir)) {
+  std::vector<fs::directory_entry> entries;
+  for (const char* folder : {"model", "detail"})
+    for (const fs::directory_entry& e : fs::directory_iterator(root / folder)) entries.push_back(e);
+  for (const fs::directory_entry& e : entries) {
+    const bool in_detail = e.path().parent_path().filename() == "detail";
     const std::string ext = e.path().extension().string();
     if (ext != ".hpp" && ext != ".hxx") continue;
     ++files;
@@ -91,12 +96,13 @@ TEST_CASE("model/ includes nothing from outside model/ but common.hpp and config
       if (at == std::string::npos || line.find_first_not_of(" \t") != at) continue;
       ++includes;
       const std::string target = line.substr(at + marker.size() - std::string("excaplan/").size());
-      const bool allowed = target.rfind("excaplan/model/", 0) == 0 || target.rfind("excaplan/common.hpp\"", 0) == 0 ||
-                           target.rfind("excaplan/config.hpp\"", 0) == 0;
+      const bool allowed = (!in_detail && target.rfind("excaplan/model/", 0) == 0) ||
+                           (!in_detail && target.rfind("excaplan/detail/", 0) == 0) ||
+                           target.rfind("excaplan/common.hpp\"", 0) == 0 || target.rfind("excaplan/config.hpp\"", 0) == 0;
       if (!allowed) outside.push_back(e.path().filename().string() + ": " + line);
     }
   }
-  CHECK(files >= 8);      // the folder was found and read
+  CHECK(files >= 9);      // the folders were found and read
   CHECK(includes >= 10);  // and its includes were seen
   std::string listing;
   for (const std::string& o : outside) listing += o + "\n";

@@ -3,9 +3,9 @@
 /// @brief Definitions of feedback_linearizing_pid.hpp (included by it in header-only mode; compiled by
 ///        src/control/feedback_linearizing_pid.cpp into excaplan::compiled otherwise).
 #include "excaplan/control/feedback_linearizing_pid.hpp"
+#include "excaplan/detail/cholesky.hpp"
 #include "excaplan/model/pump_flow.hpp"
 
-#include <Eigen/Cholesky>
 
 #include <algorithm>
 #include <array>
@@ -117,9 +117,8 @@ EXCAPLAN_INLINE void FeedbackLinearizingPid::decouple(const Eigen::Matrix4d& M, 
         else b(i) -= M(i, k) * a(k);
       }
     }
-    const Eigen::LLT<Eigen::Matrix4d> llt(A);
-    if (llt.info() != Eigen::Success) return;
-    const Eigen::Vector4d qddot = llt.solve(b);
+    Eigen::Vector4d qddot;
+    if (!detail::spd_solve(A, b, qddot)) return;
     const Eigen::Vector4d tau = M * qddot + h - delta_hat;
     Eigen::Vector4d next = u;
     for (int j = 0; j < 4; ++j)

@@ -3,8 +3,8 @@
 /// @brief Definitions of height_profile.hpp (included by it in header-only mode; compiled by
 ///        src/env/height_profile.cpp into excaplan::compiled otherwise).
 #include "excaplan/env/height_profile.hpp"
+#include "excaplan/detail/cholesky.hpp"
 
-#include <Eigen/QR>
 
 #include <algorithm>
 #include <cmath>
@@ -141,7 +141,9 @@ EXCAPLAN_INLINE PolynomialFit HeightProfile::to_polynomial_fit(int degree, doubl
     for (int j = 0; j <= degree; ++j, p *= u) V(r, j) = p;
     y(r) = height(xs[size_t(r)]);
   }
-  const Eigen::VectorXd cu = V.householderQr().solve(y);
+  Eigen::VectorXd cu;
+  if (!detail::least_squares(V, y, cu))
+    detail::raise("HeightProfile::to_polynomial_fit: the points do not determine a polynomial of that degree");
   // Expand Σ cu_j ((x − c)/hw)^j in monomials of x (Horner on polynomials).
   Eigen::VectorXd a = Eigen::VectorXd::Zero(degree + 1);
   a(0) = cu(degree);

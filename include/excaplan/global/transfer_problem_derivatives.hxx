@@ -209,7 +209,10 @@ EXCAPLAN_INLINE bool TransferProblem::force_hessian_blocks(const Eigen::Ref<cons
     Eigen::Vector4d g = (sigma * T * node_weights_(j)) * weight_.cwiseProduct(J.u);
     if (lambda_force) g += Eigen::Map<const Eigen::Vector4d>(lambda_force + 4 * j).cwiseQuotient(u_ref_);
     const Matrix4x12 Jz = jz(J);
-    Matrix12 H = Jz.transpose() * ((sigma * T * node_weights_(j)) * weight_).asDiagonal() * Jz;
+    // Coefficient-wise products throughout: at these fixed sizes Eigen's blocked GEMM path is
+    // no faster and costs seconds to compile.
+    const Matrix4x12 WJz = ((sigma * T * node_weights_(j)) * weight_).asDiagonal() * Jz;
+    Matrix12 H = Jz.transpose().lazyProduct(WJz);
     const Eigen::Matrix<double, 12, 1> base = Jz.transpose() * g;
     Matrix12 S = Matrix12::Zero();
     for (int a = 0; a < 4; ++a) {
@@ -235,7 +238,8 @@ EXCAPLAN_INLINE bool TransferProblem::force_hessian_blocks(const Eigen::Ref<cons
       A.block<4, 4>(4, 4 * k).diagonal().setConstant(b1_(k + 2, j) / T);
       A.block<4, 4>(8, 4 * k).diagonal().setConstant(b2_(k + 2, j) / (T * T));
     }
-    hess.topLeftCorner<kVariables - 1, kVariables - 1>().noalias() += A.transpose() * H * A;
+    const Eigen::Matrix<double, 12, kVariables - 1> HA = H.lazyProduct(A);
+    hess.topLeftCorner<kVariables - 1, kVariables - 1>().noalias() += A.transpose().lazyProduct(HA);
   }
   return hess.allFinite();
 }

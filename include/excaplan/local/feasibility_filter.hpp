@@ -27,7 +27,6 @@
 
 #include "excaplan/local/constraints.hpp"
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 #include <algorithm>

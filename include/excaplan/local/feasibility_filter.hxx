@@ -4,6 +4,7 @@
 ///        excaplan::compiled by src/local/feasibility_filter.cpp otherwise.
 
 #include "excaplan/local/feasibility_filter.hpp"
+#include "excaplan/detail/cholesky.hpp"
 
 namespace excaplan::local {
 
@@ -25,13 +26,12 @@ EXCAPLAN_INLINE double FeasibilityFilter::violation(const Vector8d& x, const Eig
 EXCAPLAN_INLINE auto FeasibilityFilter::project(const Vector8d& x, const Eigen::Matrix4d& M, const Eigen::Vector4d& h, const Eigen::Vector4d& v_des, Eigen::Vector4d& v, double tolerance) const noexcept -> StageResult {
   StageResult res;
   v = v_des;
-  const Eigen::LLT<Eigen::Matrix4d> llt(M);
-  if (llt.info() != Eigen::Success || !excaplan::detail::all_finite(v_des)) {
+  Eigen::Matrix4d Winv;
+  if (!excaplan::detail::spd_inverse(M, Winv) || !excaplan::detail::all_finite(v_des)) {
     res.feasible = false;
     res.violation = violation(x, M, h, v);
     return res;
   }
-  const Eigen::Matrix4d Winv = llt.solve(Eigen::Matrix4d::Identity());
 
   // Active set: ids of the rows (see row()) and their normals and multipliers.
   int active[4];
@@ -202,9 +202,13 @@ EXCAPLAN_INLINE void FeasibilityFilter::directions(const Eigen::Matrix4d& Winv, 
   using Small = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 4, 4>;
   using SmallVec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 4, 1>;
   const auto Nq = N.leftCols(q);
-  const Small S = Nq.transpose() * Winv * Nq;
-  const SmallVec rhs = Nq.transpose() * wn;
-  const SmallVec r = S.ldlt().solve(rhs);
+  const Small WN = Winv.lazyProduct(Nq);
+  const Small S = Nq.transpose().lazyProduct(WN);
+  const SmallVec rhs = Nq.transpose().lazyProduct(wn);
+  // The active normals are kept independent, so S is positive definite; a step along the
+  // primal direction alone is what a degenerate S leaves.
+  SmallVec r = SmallVec::Zero(q);
+  if (!excaplan::detail::spd_solve(S, rhs, r)) r.setZero();
   for (int j = 0; j < q; ++j) rdual[j] = r(j);
   z = wn - Winv * (Nq * r);
 }

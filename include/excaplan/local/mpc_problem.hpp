@@ -35,7 +35,6 @@
 #include "excaplan/model/cylinder_dynamics.hpp"
 #include "excaplan/solver/al_ddp.hpp"
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 #include <cmath>

@@ -5,7 +5,7 @@
 
 #include "excaplan/local/mpc_problem.hpp"
 
-#include <Eigen/Cholesky>
+#include "excaplan/detail/cholesky.hpp"
 
 namespace excaplan::local {
 
@@ -68,9 +68,15 @@ EXCAPLAN_INLINE Eigen::Matrix<double, 8, 8> riccati_cost_to_go(const Eigen::Matr
                                                        const Eigen::Matrix4d& R) {
   Eigen::Matrix<double, 8, 8> P = Q;
   for (int it = 0; it < 100000; ++it) {
-    const Eigen::Matrix4d S = R + B.transpose() * P * B;
-    const Eigen::Matrix<double, 4, 8> K = S.ldlt().solve(B.transpose() * P * A);
-    Eigen::Matrix<double, 8, 8> next = Q + A.transpose() * P * (A - B * K);
+    // Coefficient-wise products: at 8 x 8 Eigen takes its blocked GEMM path, costly to compile.
+    const Eigen::Matrix<double, 8, 8> PA = P.lazyProduct(A);
+    const Eigen::Matrix<double, 8, 4> PB = P.lazyProduct(B);
+    const Eigen::Matrix4d S = R + B.transpose().lazyProduct(PB);
+    const Eigen::Matrix<double, 4, 8> BPA = B.transpose().lazyProduct(PA);
+    Eigen::Matrix<double, 4, 8> K;
+    if (!excaplan::detail::spd_solve(S, BPA, K)) excaplan::detail::raise("riccati_cost_to_go: R + B'PB is not positive definite");
+    const Eigen::Matrix<double, 8, 8> closed = A - B.lazyProduct(K);
+    Eigen::Matrix<double, 8, 8> next = Q + A.transpose().lazyProduct(P.lazyProduct(closed));
     next = 0.5 * (next + next.transpose()).eval();
     const double change = (next - P).norm();
     P = next;

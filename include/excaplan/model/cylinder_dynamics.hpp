@@ -7,6 +7,7 @@
 #include "excaplan/model/linkage.hpp"
 
 #include <array>
+#include <limits>
 
 namespace excaplan {
 
@@ -84,7 +85,10 @@ class CylinderDynamics {
     using Scalar = typename D1::Scalar;
     const CylinderSpaceTerms<Scalar> t = terms(q_L, qdot_L, payload_mass);
     const Vector4<Scalar> rhs = force - t.h_L;
-    return t.M_L.ldlt().solve(rhs);
+    Vector4<Scalar> qddot_L;
+    if (!detail::spd_solve(t.M_L, rhs, qddot_L))
+      qddot_L.setConstant(Scalar(std::numeric_limits<double>::quiet_NaN()));
+    return qddot_L;
   }
 
   const Linkage& linkage() const { return linkage_; }

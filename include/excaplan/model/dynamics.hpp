@@ -10,14 +10,14 @@
 /// Mdot_theta = C_theta + C_theta^T (the momentum observer relies on it).
 
 #include "excaplan/common.hpp"
+#include "excaplan/detail/cholesky.hpp"
 #include "excaplan/model/kinematics.hpp"
 #include "excaplan/model/machine_parameters.hpp"
-
-#include <Eigen/Cholesky>
 
 #include <array>
 #include <cstddef>
 #include <cmath>
+#include <limits>
 
 namespace excaplan {
 
@@ -228,7 +228,9 @@ class JointDynamics {
     using Scalar = typename D1::Scalar;
     const auto d = mass_matrix_derivatives(q, payload_mass);
     const Vector4<Scalar> rhs = tau - nonlinear_effects_from(d, qdot);
-    return d.M.ldlt().solve(rhs);
+    Vector4<Scalar> qddot;
+    if (!detail::spd_solve(d.M, rhs, qddot)) qddot.setConstant(Scalar(std::numeric_limits<double>::quiet_NaN()));
+    return qddot;
   }
 
   /// Kinetic energy 1/2 qdot^T M qdot.

@@ -3,6 +3,7 @@
 /// @brief Definitions of closed_loop.hpp (included by it in header-only mode; compiled by
 ///        src/sim/closed_loop.cpp into excaplan::compiled otherwise).
 #include "excaplan/sim/closed_loop.hpp"
+#include "excaplan/detail/cholesky.hpp"
 
 #include <algorithm>
 #include <cstdio>
@@ -272,7 +273,9 @@ EXCAPLAN_INLINE Eigen::Vector4d ClosedLoop::nominal_disturbance(const Vector8d& 
   const JointDynamics& dyn = model_->joint_dynamics();
   const Eigen::Vector4d Jt_u = model_->linkage().evaluate_angles(q).dL_dtheta.cwiseProduct(u);
   const MassMatrixDerivatives<double> dp = dyn.mass_matrix_derivatives(q, truth.payload_mass);
-  const Eigen::Vector4d qdd = dp.M.ldlt().solve(Jt_u + truth.total - JointDynamics::nonlinear_effects_from(dp, qd));
+  const Eigen::Vector4d rhs = Jt_u + truth.total - JointDynamics::nonlinear_effects_from(dp, qd);
+  Eigen::Vector4d qdd;
+  if (!detail::spd_solve(dp.M, rhs, qdd)) return truth.total;
   const MassMatrixDerivatives<double> d0 = dyn.mass_matrix_derivatives(q, model_payload);
   return d0.M * qdd + JointDynamics::nonlinear_effects_from(d0, qd) - Jt_u;
 }

@@ -3,11 +3,11 @@
 /// @brief Definitions of plant.hpp (included by it in header-only mode; compiled by
 ///        src/sim/plant.cpp into excaplan::compiled otherwise).
 #include "excaplan/sim/plant.hpp"
+#include "excaplan/detail/cholesky.hpp"
 
 #include "excaplan/env/excavation_volume.hpp"
 #include "excaplan/model/kinematics.hpp"
 
-#include <Eigen/LU>
 
 #include <algorithm>
 #include <cmath>
@@ -201,7 +201,8 @@ EXCAPLAN_INLINE void Plant::limit_speeds(Vector8d& x, const Eigen::Vector4d& u, 
     }
     // Impulse lambda on the held cylinders only: W_SS lambda_S = target_S − v_S with
     // W = J_theta M^-1 J_theta the cylinder-space inverse mass.
-    const Eigen::Matrix4d M_inv = model_->joint_dynamics().mass_matrix(q, payload_mass).inverse();
+    Eigen::Matrix4d M_inv;
+    if (!detail::spd_inverse(model_->joint_dynamics().mass_matrix(q, payload_mass), M_inv)) return;
     Eigen::Matrix4d A = Eigen::Matrix4d::Identity();
     Eigen::Vector4d b = Eigen::Vector4d::Zero();
     for (int i = 0; i < 4; ++i) {
@@ -210,7 +211,8 @@ EXCAPLAN_INLINE void Plant::limit_speeds(Vector8d& x, const Eigen::Vector4d& u, 
       for (int j = 0; j < 4; ++j)
         if (held[size_t(j)]) A(i, j) = dL(i) * M_inv(i, j) * dL(j);
     }
-    const Eigen::Vector4d lambda = A.ldlt().solve(b);
+    Eigen::Vector4d lambda;
+    if (!detail::spd_solve(A, b, lambda)) return;
     x.tail<4>() += M_inv * dL.cwiseProduct(lambda);
     impulse += lambda;
   }
@@ -287,7 +289,10 @@ EXCAPLAN_INLINE Vector8d Plant::rhs(const Vector8d& x, const Eigen::Vector4d& u,
   const Eigen::Vector4d q = x.head<4>(), qd = x.tail<4>();
   const JointDynamics& jd = model_->joint_dynamics();
   const MassMatrixDerivatives<double> d = jd.mass_matrix_derivatives(q, payload_mass);
-  const Eigen::Matrix4d M_inv = d.M.inverse();  // 4x4 SPD: closed-form inverse, no allocation
+  Eigen::Matrix4d M_inv;
+  // A mass matrix that is not positive definite comes from a non-finite state: NaN is what
+  // the caller's finiteness check then reports.
+  if (!detail::spd_inverse(d.M, M_inv)) M_inv.setConstant(std::numeric_limits<double>::quiet_NaN());
   const LinkageState<double> ls = model_->linkage().evaluate_angles(q);
   const Eigen::Vector4d& J = ls.dL_dtheta;  // diagonal of J_theta
   const Eigen::Vector4d qdot_L = J.cwiseProduct(qd);

@@ -1,0 +1,103 @@
+// The small dense solves of excaplan/detail/cholesky.hpp against Eigen's own decompositions.
+#include "excaplan/detail/cholesky.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/QR>
+#include <Eigen/SVD>
+#include <catch2/catch.hpp>
+
+#include <limits>
+#include <random>
+
+namespace {
+
+Eigen::MatrixXd random_spd(std::mt19937& rng, int n, double condition) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Eigen::MatrixXd g(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) g(i, j) = u(rng);
+  const Eigen::HouseholderQR<Eigen::MatrixXd> qr(g);
+  const Eigen::MatrixXd q = qr.householderQ();
+  Eigen::VectorXd d(n);
+  for (int i = 0; i < n; ++i) d(i) = std::pow(condition, n == 1 ? 0.0 : double(i) / (n - 1));
+  return q * d.asDiagonal() * q.transpose();
+}
+
+}  // namespace
+
+TEST_CASE("spd_solve and spd_inverse agree with Eigen's LLT on random positive definite systems") {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int trial = 0; trial < 200; ++trial) {
+    const int n = 1 + trial % 6;
+    const double condition = std::pow(10.0, trial % 7);  // up to 1e6
+    const Eigen::MatrixXd a = random_spd(rng, n, condition);
+    Eigen::MatrixXd b(n, 3);
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; j < 3; ++j) b(i, j) = u(rng);
+    Eigen::MatrixXd x;
+    REQUIRE(excaplan::detail::spd_solve(a, b, x));
+    const Eigen::MatrixXd ref = a.llt().solve(b);
+    CHECK((x - ref).norm() <= 1e-12 * condition * ref.norm());
+    CHECK((a * x - b).norm() <= 1e-12 * condition * b.norm());
+    Eigen::MatrixXd inv;
+    REQUIRE(excaplan::detail::spd_inverse(a, inv));
+    CHECK((a * inv - Eigen::MatrixXd::Identity(n, n)).norm() <= 1e-12 * condition);
+  }
+  // Fixed sizes, as the mass matrices use them.
+  const Eigen::Matrix4d m = random_spd(rng, 4, 50.0);
+  const Eigen::Vector4d rhs(1.0, -2.0, 0.5, 3.0);
+  Eigen::Vector4d x;
+  REQUIRE(excaplan::detail::spd_solve(m, rhs, x));
+  CHECK((m * x - rhs).norm() <= 1e-12 * rhs.norm() * 50.0);
+}
+
+TEST_CASE("spd_solve rejects matrices that are not positive definite") {
+  Eigen::Matrix3d indefinite;
+  indefinite << 2.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 3.0;
+  Eigen::Matrix3d singular = Eigen::Matrix3d::Ones();
+  Eigen::Matrix3d not_finite = Eigen::Matrix3d::Identity();
+  not_finite(1, 1) = std::numeric_limits<double>::quiet_NaN();
+  const Eigen::Vector3d b(1.0, 2.0, 3.0);
+  Eigen::Vector3d x;
+  Eigen::Matrix3d inv;
+  for (const Eigen::Matrix3d& a : {indefinite, singular, not_finite}) {
+    CHECK_FALSE(excaplan::detail::spd_solve(a, b, x));
+    CHECK_FALSE(excaplan::detail::spd_inverse(a, inv));
+  }
+}
+
+TEST_CASE("least_squares matches Householder QR and recovers exact solutions") {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int trial = 0; trial < 100; ++trial) {
+    const int n = 1 + trial % 8, m = n + trial % 13;
+    Eigen::MatrixXd a(m, n);
+    Eigen::VectorXd b(m), x_true(n);
+    for (int i = 0; i < m; ++i) {
+      // Vandermonde rows on [-1, 1], as the polynomial fit builds them, for half the trials.
+      const double t = u(rng);
+      for (int j = 0; j < n; ++j) a(i, j) = trial % 2 == 0 ? std::pow(t, j) : u(rng);
+    }
+    for (int j = 0; j < n; ++j) x_true(j) = u(rng);
+    for (int i = 0; i < m; ++i) b(i) = u(rng);
+    Eigen::VectorXd x;
+    if (!excaplan::detail::least_squares(a, b, x)) {
+      // Only a (numerically) rank-deficient draw may be refused.
+      CHECK(a.colPivHouseholderQr().rank() < n);
+      continue;
+    }
+    const Eigen::VectorXd ref = a.colPivHouseholderQr().solve(b);
+    const double cond = 1.0 / std::max(1e-300, a.jacobiSvd().singularValues().tail<1>()(0) /
+                                                    a.jacobiSvd().singularValues()(0));
+    CHECK((x - ref).norm() <= 1e-13 * cond * cond * (1.0 + ref.norm()));
+    Eigen::VectorXd x_exact;
+    REQUIRE(excaplan::detail::least_squares(a, a * x_true, x_exact));
+    CHECK((x_exact - x_true).norm() <= 1e-13 * cond * (1.0 + x_true.norm()));
+  }
+  Eigen::MatrixXd dependent(4, 2);
+  dependent << 1, 2, 2, 4, 3, 6, 4, 8;
+  Eigen::VectorXd x;
+  CHECK_FALSE(excaplan::detail::least_squares(dependent, Eigen::VectorXd::Ones(4), x));
+  CHECK_FALSE(excaplan::detail::least_squares(Eigen::MatrixXd::Ones(2, 3), Eigen::VectorXd::Ones(2), x));
+}
