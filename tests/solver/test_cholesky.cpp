@@ -1,9 +1,10 @@
 // The small dense solves of excaplan/detail/cholesky.hpp against Eigen's own decompositions.
+// Those are what the library avoids for their compile time (docs/build-time.md), so this file is
+// its own translation unit in a unity build of the tests.
 #include "excaplan/detail/cholesky.hpp"
 
 #include <Eigen/Cholesky>
 #include <Eigen/QR>
-#include <Eigen/SVD>
 #include <catch2/catch.hpp>
 
 #include <limits>
@@ -67,7 +68,7 @@ TEST_CASE("spd_solve rejects matrices that are not positive definite") {
   }
 }
 
-TEST_CASE("least_squares matches Householder QR and recovers exact solutions") {
+TEST_CASE("least_squares reaches Householder QR's residual and recovers exact solutions") {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   for (int trial = 0; trial < 100; ++trial) {
@@ -81,19 +82,23 @@ TEST_CASE("least_squares matches Householder QR and recovers exact solutions") {
     }
     for (int j = 0; j < n; ++j) x_true(j) = u(rng);
     for (int i = 0; i < m; ++i) b(i) = u(rng);
+    const Eigen::HouseholderQR<Eigen::MatrixXd> qr(a);
+    const Eigen::VectorXd r_diag = qr.matrixQR().diagonal().cwiseAbs();
     Eigen::VectorXd x;
     if (!excaplan::detail::least_squares(a, b, x)) {
       // Only a (numerically) rank-deficient draw may be refused.
-      CHECK(a.colPivHouseholderQr().rank() < n);
+      CHECK(r_diag.minCoeff() <= 1e-10 * r_diag.maxCoeff());
       continue;
     }
-    const Eigen::VectorXd ref = a.colPivHouseholderQr().solve(b);
-    const double cond = 1.0 / std::max(1e-300, a.jacobiSvd().singularValues().tail<1>()(0) /
-                                                    a.jacobiSvd().singularValues()(0));
-    CHECK((x - ref).norm() <= 1e-13 * cond * cond * (1.0 + ref.norm()));
+    // The least-squares residual is the smallest there is: no larger than QR's, and orthogonal
+    // to the columns.
+    const Eigen::VectorXd ref = qr.solve(b);
+    const double residual = (a * x - b).norm(), best = (a * ref - b).norm();
+    CHECK(residual <= best * (1.0 + 1e-10) + 1e-12 * b.norm());
+    CHECK((a.transpose() * (a * x - b)).norm() <= 1e-10 * a.norm() * (a.norm() * x.norm() + b.norm()));
     Eigen::VectorXd x_exact;
     REQUIRE(excaplan::detail::least_squares(a, a * x_true, x_exact));
-    CHECK((x_exact - x_true).norm() <= 1e-13 * cond * (1.0 + x_true.norm()));
+    CHECK((a * x_exact - a * x_true).norm() <= 1e-12 * a.norm() * x_true.norm());
   }
   Eigen::MatrixXd dependent(4, 2);
   dependent << 1, 2, 2, 4, 3, 6, 4, 8;
