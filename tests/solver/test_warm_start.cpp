@@ -57,3 +57,52 @@ TEST_CASE("AlDdp reset() forgets the warm start", "[solver][warm_start]") {
   CHECK(second.iterations == first.iterations);
   CHECK(second.cost == first.cost);
 }
+
+TEST_CASE("AlDdp drops the multipliers of constraints its start satisfies by a margin",
+          "[solver][warm_start]") {
+  // A solve with the acceleration bound active leaves multipliers on it, well above the
+  // penalty (as reset_penalties() leaves them after a solve that stopped early). Then the bound
+  // grows fivefold and the target comes near: the warm start's inputs sit 80 % below the new
+  // bound, which the new optimum does not reach either, and the old multipliers only push the
+  // solve away from a limit it no longer touches.
+  const auto run = [](double margin, int& iterations, double& cost) {
+    DoubleIntegrator problem;
+    AlDdp<DoubleIntegrator> solver(problem, 60);
+    auto o = solver.options();
+    o.initial_penalty = 0.1;  // multipliers well beyond the penalty, as after reset_penalties()
+    o.stale_multiplier_margin = margin;
+    solver.set_options(o);
+    REQUIRE(solver.solve(Eigen::Vector2d(0.0, 0.0)).status == Status::solved);
+    double lambda = 0.0;
+    for (const auto& l : solver.stage_multipliers()) lambda = std::max(lambda, l(0));
+    REQUIRE(lambda > 0.0);  // the bound was active
+    problem.a_max = 5.0;
+    problem.p_ref = 0.3;  // a short move: no bound binds
+    problem.v_max = 100.0;  // nothing else binds after the change
+    const auto warm = solver.solve(Eigen::Vector2d(0.0, 0.0));
+    REQUIRE(warm.status == Status::solved);
+    iterations = warm.iterations;
+    double u_max = 0.0;
+    for (const auto& u : solver.inputs()) u_max = std::max(u_max, std::abs(u(0)));
+    INFO("lambda " << lambda << " u_max " << u_max);
+    CHECK(u_max < 0.9 * problem.a_max);  // the new bound is inactive at the optimum
+    cost = warm.cost;
+    AlDdp<DoubleIntegrator> fresh(problem, 60);
+    const auto reference = fresh.solve(Eigen::Vector2d(0.0, 0.0));
+    REQUIRE(reference.status == Status::solved);
+    CHECK(warm.cost == Approx(reference.cost).epsilon(1e-6));
+  };
+  int kept = 0, pruned = 0;
+  double cost_kept = 0.0, cost_pruned = 0.0;
+  run(0.0, kept, cost_kept);
+  run(0.05, pruned, cost_pruned);
+  INFO("iterations: multipliers kept " << kept << ", pruned " << pruned);
+  CHECK(pruned < kept);
+  CHECK(cost_pruned == Approx(cost_kept).epsilon(1e-6));
+
+  DoubleIntegrator problem;
+  AlDdp<DoubleIntegrator> solver(problem, 10);
+  auto o = solver.options();
+  o.stale_multiplier_margin = -1.0;
+  CHECK_THROWS_AS(solver.set_options(o), excaplan::invalid_argument);
+}

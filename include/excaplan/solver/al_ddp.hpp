@@ -315,6 +315,7 @@ class AlDdp {
   /// @brief Sets every penalty back to initial_penalty, keeping the multipliers: after a solve
   ///        that stopped early, penalties pushed up by its transient must not stiffen the next.
   void reset_penalties() noexcept;
+  void reset_multipliers() noexcept;
   /// @brief Forgets the constraint Jacobians kept by the inexact-Jacobian mode
   ///        (AlDdpOptions::jacobian_reuse_tolerance): the next backward pass evaluates all.
   void invalidate_jacobians() noexcept {
@@ -418,6 +419,11 @@ class AlDdp {
   /// raised during a transient is only a wall for the steps once its constraint let go, and
   /// the constraints that are active keep theirs (their multipliers converge faster with it).
   void relax_penalties() noexcept;
+
+  /// Multipliers of constraints that the start of a solve satisfies by more than
+  /// AlDdpOptions::stale_multiplier_margin become zero (and their penalties the initial one);
+  /// true when any did.
+  bool prune_stale_multipliers() noexcept;
 
   /// Sum of PHR terms of the given constraint values with the current multipliers.
   double penalty_terms(const Trajectory<Vc>& cs, const Vct& cN) const noexcept;

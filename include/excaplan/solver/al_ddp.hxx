@@ -114,6 +114,12 @@ auto AlDdp<Problem>::solve(const Vx& x0) noexcept -> Result {
     return info;
   }
   accept_trial();
+  if (prune_stale_multipliers()) {
+    merit_ = cost_ + penalty_terms(cs_, cN_);
+    double residual = 0.0, violation = 0.0, fixed = 0.0;
+    measure(residual, violation, fixed);
+    residual_ = residual;
+  }
   store_best();
   // Price of violation in the choice of the best iterate: at least the cost of the start, so
   // that the choice does not depend on how the cost is scaled.

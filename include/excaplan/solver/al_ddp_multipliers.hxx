@@ -23,6 +23,36 @@ auto AlDdp<Problem>::violation_weight() const noexcept -> double {
 }
 
 template <class Problem>
+auto AlDdp<Problem>::prune_stale_multipliers() noexcept -> bool {
+  const double margin = options_.stale_multiplier_margin;
+  if (!(margin > 0.0)) return false;
+  bool pruned = false;
+  const auto prune = [&](double c, double& lambda, double& mu) {
+    if (lambda > 0.0 && c < -margin) {
+      lambda = 0.0;
+      mu = options_.initial_penalty;
+      pruned = true;
+    }
+  };
+  if constexpr (nc > 0) {
+    for (int k = 0; k < n_; ++k) {
+      const auto s = static_cast<std::size_t>(k);
+      for (int i = 0; i < nc; ++i) prune(cs_[s](i), lambda_[s](i), mu_[s](i));
+    }
+  }
+  if constexpr (nct > 0) {
+    for (int i = 0; i < nct; ++i) prune(cN_(i), lambdaN_(i), muN_(i));
+  }
+  return pruned;
+}
+
+template <class Problem>
+auto AlDdp<Problem>::reset_multipliers() noexcept -> void {
+  for (auto& l : lambda_) l.setZero();
+  lambdaN_.setZero();
+}
+
+template <class Problem>
 auto AlDdp<Problem>::reset_penalties() noexcept -> void {
   for (auto& m : mu_) m.setConstant(options_.initial_penalty);
   muN_.setConstant(options_.initial_penalty);

@@ -98,6 +98,14 @@ struct AlDdpOptions {
   ///        transient relax, or they keep the problem ill-conditioned and the steps short.
   ///        1 keeps them.
   double penalty_decay = 0.5;
+  /// @brief At the start of every solve() the multiplier of a constraint that the starting
+  ///        trajectory satisfies by more than this (c < -margin, in units of c) is set to zero,
+  ///        and its penalty to initial_penalty. A multiplier belongs to a constraint at its
+  ///        limit; one left on a constraint far inside it (by a solve that stopped early, or
+  ///        a load that let go) pushes every later solve away from the limit and, through the
+  ///        violation weight 2 ||lambda||_1, makes a costly feasible start the best iterate.
+  ///        0 (default) keeps every multiplier.
+  double stale_multiplier_margin = 0.0;
   /// @brief Opt-in "inexact Jacobian" mode, for problems whose constraint Jacobians are the
   ///        expensive part: at a stage whose x and u moved by at most this much (max norm,
   ///        problem units) since its constraint Jacobian was last evaluated, the stored Jacobian
@@ -176,6 +184,8 @@ inline void validate(const AlDdpOptions& o) {
     excaplan::detail::raise("AlDdpOptions::max_step must be >= 1");
   if (!(o.penalty_decay > 0.0 && o.penalty_decay <= 1.0))
     excaplan::detail::raise("AlDdpOptions::penalty_decay must be in (0, 1]");
+  if (!(std::isfinite(o.stale_multiplier_margin) && o.stale_multiplier_margin >= 0.0))
+    excaplan::detail::raise("AlDdpOptions::stale_multiplier_margin must be >= 0");
   if (!(std::isfinite(o.jacobian_reuse_tolerance) && o.jacobian_reuse_tolerance >= 0.0))
     excaplan::detail::raise("AlDdpOptions::jacobian_reuse_tolerance must be >= 0");
   if (!(std::isfinite(o.polish_violation) && o.polish_violation >= 0.0))
