@@ -63,9 +63,9 @@ inline solver::AlDdpOptions default_mpc_solver_options() noexcept {
   // stay exact, and the feasibility filter makes the returned plan exact in any case
   // (docs/design.md, Solver settings).
   o.jacobian_reuse_tolerance = 1e-3;
-  // A multiplier left on a limit the shifted start is 2 % inside: stale. On bench_mpc's deep
-  // replay (no time budget) 72.7 % of the solves converged with every multiplier kept, 81.7 %
-  // with these dropped (docs/design.md, Stale multipliers).
+  // A multiplier left on a limit the shifted start is 2 % inside is stale. On five recordings
+  // of bench_mpc's deep replay (no time budget) dropping them converged +0.2 to +15 points
+  // more of the solves (docs/design.md, Stale multipliers).
   o.stale_multiplier_margin = 0.02;
   return o;
 }

@@ -421,8 +421,7 @@ class AlDdp {
   void relax_penalties() noexcept;
 
   /// Multipliers of constraints that the start of a solve satisfies by more than
-  /// AlDdpOptions::stale_multiplier_margin become zero (and their penalties the initial one);
-  /// true when any did.
+  /// AlDdpOptions::stale_multiplier_margin become zero; true when any did.
   bool prune_stale_multipliers() noexcept;
 
   /// Sum of PHR terms of the given constraint values with the current multipliers.

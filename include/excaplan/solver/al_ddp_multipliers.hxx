@@ -27,21 +27,22 @@ auto AlDdp<Problem>::prune_stale_multipliers() noexcept -> bool {
   const double margin = options_.stale_multiplier_margin;
   if (!(margin > 0.0)) return false;
   bool pruned = false;
-  const auto prune = [&](double c, double& lambda, double& mu) {
+  // The penalty stays: relax_penalties() lets it down over the next solves, and setting it to
+  // initial_penalty at once did worse on one of five bench_mpc recordings.
+  const auto prune = [&](double c, double& lambda) {
     if (lambda > 0.0 && c < -margin) {
       lambda = 0.0;
-      mu = options_.initial_penalty;
       pruned = true;
     }
   };
   if constexpr (nc > 0) {
     for (int k = 0; k < n_; ++k) {
       const auto s = static_cast<std::size_t>(k);
-      for (int i = 0; i < nc; ++i) prune(cs_[s](i), lambda_[s](i), mu_[s](i));
+      for (int i = 0; i < nc; ++i) prune(cs_[s](i), lambda_[s](i));
     }
   }
   if constexpr (nct > 0) {
-    for (int i = 0; i < nct; ++i) prune(cN_(i), lambdaN_(i), muN_(i));
+    for (int i = 0; i < nct; ++i) prune(cN_(i), lambdaN_(i));
   }
   return pruned;
 }

@@ -99,8 +99,8 @@ struct AlDdpOptions {
   ///        1 keeps them.
   double penalty_decay = 0.5;
   /// @brief At the start of every solve() the multiplier of a constraint that the starting
-  ///        trajectory satisfies by more than this (c < -margin, in units of c) is set to zero,
-  ///        and its penalty to initial_penalty. A multiplier belongs to a constraint at its
+  ///        trajectory satisfies by more than this (c < -margin, in units of c) is set to zero
+  ///        (its penalty is kept). A multiplier belongs to a constraint at its
   ///        limit; one left on a constraint far inside it (by a solve that stopped early, or
   ///        a load that let go) pushes every later solve away from the limit and, through the
   ///        violation weight 2 ||lambda||_1, makes a costly feasible start the best iterate.
