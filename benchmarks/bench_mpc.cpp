@@ -8,8 +8,10 @@
 //   shallow: swing from 1.2 rad to 0, a long cut at z = -0.4 m from x = 8.8 to 5 m, curl and
 //            lift, swing to the dump pose;
 //   deep:    a scoop down to z = -1.6 m with a strong curl, then the lift and the dump swing.
-// A benchmark run replays the whole sequence once, in order, starting cold (as after a new
-// global plan); every later solve is warm-started from the previous one. Counters:
+// The recording's MPC is solved to convergence (3000 iterations, tolerance 1e-7, no time
+// budget), so the replayed states do not depend on the defaults being measured. A benchmark
+// run replays the whole sequence once, in order, starting cold (as after a new global plan);
+// every later solve is warm-started from the previous one. Counters:
 //   violation     max normalised violation of eq. (10) over all returned plans (exact formulas)
 //   iterations    mean DDP iterations per solve;   us_per_iteration  wall time / iterations
 //   median_ms, p99_ms, max_ms   wall time per solve (plan() as a whole)
@@ -190,7 +192,15 @@ void record(Scenario& s) {
   excaplan::MotionControllerOptions o;
   o.dt = plant.options().dt;
   o.dt_mpc = 0.02;
+  // The recording's planner is solved to convergence, not the defaults under test: the states
+  // replayed are then the same for every variant and every change of the defaults (with the
+  // defaults recording, a change of the solver also changed the workload it was measured on).
   o.local.max_time = 0.0;
+  o.local.cold_start_max_time = 0.0;
+  o.local.max_iterations = 3000;
+  o.local.cold_start_max_iterations = 3000;
+  o.local.solver.constraint_tolerance = 1e-7;
+  o.local.solver.cost_tolerance = 1e-12;
   excaplan::MotionController controller(m, o);
   controller.set_reference(*s.reference);
   const int steps = static_cast<int>(std::lround(t_end / o.dt));
