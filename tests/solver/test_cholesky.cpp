@@ -24,6 +24,14 @@ Eigen::MatrixXd random_spd(std::mt19937& rng, int n, double condition) {
   return q * d.asDiagonal() * q.transpose();
 }
 
+template <int N>
+void check_inverse(const Eigen::MatrixXd& a, double condition) {
+  const Eigen::Matrix<double, N, N> fixed = a;
+  Eigen::Matrix<double, N, N> inv;
+  REQUIRE(excaplan::detail::spd_inverse<N>(fixed, inv));
+  CHECK((fixed * inv - Eigen::Matrix<double, N, N>::Identity()).norm() <= 1e-12 * condition);
+}
+
 }  // namespace
 
 TEST_CASE("spd_solve and spd_inverse agree with Eigen's LLT on random positive definite systems") {
@@ -41,9 +49,14 @@ TEST_CASE("spd_solve and spd_inverse agree with Eigen's LLT on random positive d
     const Eigen::MatrixXd ref = a.llt().solve(b);
     CHECK((x - ref).norm() <= 1e-12 * condition * ref.norm());
     CHECK((a * x - b).norm() <= 1e-12 * condition * b.norm());
-    Eigen::MatrixXd inv;
-    REQUIRE(excaplan::detail::spd_inverse(a, inv));
-    CHECK((a * inv - Eigen::MatrixXd::Identity(n, n)).norm() <= 1e-12 * condition);
+    switch (n) {  // spd_inverse is for fixed sizes
+      case 1: check_inverse<1>(a, condition); break;
+      case 2: check_inverse<2>(a, condition); break;
+      case 3: check_inverse<3>(a, condition); break;
+      case 4: check_inverse<4>(a, condition); break;
+      case 5: check_inverse<5>(a, condition); break;
+      default: check_inverse<6>(a, condition); break;
+    }
   }
   // Fixed sizes, as the mass matrices use them.
   const Eigen::Matrix4d m = random_spd(rng, 4, 50.0);

@@ -1,7 +1,8 @@
 #pragma once
 /// @file cholesky.hpp
 /// @brief Small dense solves written out in loops: Cholesky solve and inverse of a symmetric
-///        positive definite matrix, and a Householder least-squares solve.
+///        positive definite matrix (the inverse also AlDdp's Q_uu^-1), and a Householder
+///        least-squares solve.
 ///
 /// Eigen's LLT, LDLT, inverse() and HouseholderQR instantiate blocked and triangular-product
 /// paths meant for large matrices; for the 4 x 4 mass matrices and the few small systems of
@@ -67,14 +68,29 @@ bool spd_solve(const Eigen::MatrixBase<DA>& a, const Eigen::MatrixBase<DB>& b, E
   return true;
 }
 
-/// @brief Inverse of the symmetric positive definite `a`; false (inv unspecified) when `a` is
-///        not positive definite.
-template <typename DA, typename DI>
-bool spd_inverse(const Eigen::MatrixBase<DA>& a, Eigen::MatrixBase<DI>& inv) noexcept {
-  typename DA::PlainObject l = a;
+/// @brief Inverse of the symmetric N x N matrix `a` through its Cholesky factor; false (and
+///        `inv` unspecified) when `a` is not positive definite or not finite. L^-1 and
+///        L^-T L^-1 are formed directly, using the symmetry of the result.
+template <int N>
+bool spd_inverse(const Eigen::Matrix<double, N, N>& a, Eigen::Matrix<double, N, N>& inv) noexcept {
+  Eigen::Matrix<double, N, N> l = a;  // L, then L^-1 (lower triangle)
   if (!cholesky_in_place(l)) return false;
-  inv.setIdentity(a.rows(), a.cols());
-  cholesky_solve_in_place(l, inv);
+  for (int j = 0; j < N; ++j) {  // l <- l^-1 (lower), column by column
+    l(j, j) = 1.0 / l(j, j);
+    for (int i = j + 1; i < N; ++i) {
+      double v = 0.0;
+      for (int k = j; k < i; ++k) v -= l(i, k) * l(k, j);
+      l(i, j) = v / l(i, i);
+    }
+  }
+  for (int i = 0; i < N; ++i) {  // inv = l^-T l^-1
+    for (int j = 0; j <= i; ++j) {
+      double v = 0.0;
+      for (int k = i; k < N; ++k) v += l(k, i) * l(k, j);
+      inv(i, j) = v;
+      inv(j, i) = v;
+    }
+  }
   return true;
 }
 

@@ -5,7 +5,7 @@
 
 #include "excaplan/solver/al_ddp.hpp"
 #include "excaplan/solver/detail/phr.hpp"
-#include "excaplan/solver/detail/spd_inverse.hpp"
+#include "excaplan/detail/cholesky.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -517,7 +517,7 @@ auto AlDdp<Problem>::backward_pass(bool check) noexcept -> bool {
     for (;;) {
       Quu_reg_ = Quu_;
       if (reg > 0.0) Quu_reg_.diagonal().array() += reg;
-      if (detail::spd_inverse<nu>(Quu_reg_, Quu_inv_)) break;
+      if (excaplan::detail::spd_inverse<nu>(Quu_reg_, Quu_inv_)) break;
       reg = std::max(reg * options_.regularization_growth, options_.regularization_min);
       if (reg > options_.regularization_max || !std::isfinite(Quu_.sum())) return false;
     }

@@ -6,7 +6,7 @@
 ///        refinement of its multipliers.
 
 #include "excaplan/solver/al_ddp.hpp"
-#include "excaplan/solver/detail/spd_inverse.hpp"
+#include "excaplan/detail/cholesky.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -63,7 +63,7 @@ auto AlDdp<Problem>::polish_factor() noexcept -> bool {
       }
     }
     Muu& quu_inv = polish_quu_inv_[s];
-    if (!detail::spd_inverse<nu>(Quu_, quu_inv)) return false;
+    if (!excaplan::detail::spd_inverse<nu>(Quu_, quu_inv)) return false;
     Mux& K = polish_K_[s];
     K.noalias() = -quu_inv.lazyProduct(Qux_);
     Vxx_ = Qxx_;
